@@ -1,0 +1,80 @@
+"""Rigid poses: a translation and a unit quaternion (w, x, y, z), Hamilton convention.
+
+A pose `[7]` = (tx, ty, tz, qw, qx, qy, qz) maps points of a child frame into a parent
+frame: p_parent = R(q) p_child + t. The teammate's pose in the ego frame therefore moves
+the teammate's observed positions onto the ego's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quaternion_from_yaw(yaw: float | np.ndarray) -> np.ndarray:
+    """Rotation about +z by `yaw` radians: [..., 4]."""
+    half = 0.5 * np.asarray(yaw, dtype=np.float64)
+    zeros = np.zeros_like(half)
+    return np.stack([np.cos(half), zeros, zeros, np.sin(half)], axis=-1)
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """[..., 4] unit quaternions (w, x, y, z) to [..., 3 x 3] rotation matrices."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    rows = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def matrix_to_quaternion(r: np.ndarray) -> np.ndarray:
+    """[3 x 3] rotation matrix to a unit quaternion [4] with w >= 0."""
+    r = np.asarray(r, dtype=np.float64)
+    # Shepperd's method: pivot on the largest diagonal term for numerical stability.
+    trace = np.trace(r)
+    candidates = [trace, r[0, 0], r[1, 1], r[2, 2]]
+    k = int(np.argmax(candidates))
+    if k == 0:
+        s = 2.0 * np.sqrt(1.0 + trace)
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    elif k == 1:
+        s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+    elif k == 2:
+        s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
+    """[7] pose to a [4 x 4] homogeneous transform."""
+    pose = np.asarray(pose, dtype=np.float64)
+    t = np.eye(4)
+    t[:3, :3] = quaternion_to_matrix(pose[3:7])
+    t[:3, 3] = pose[:3]
+    return t
+
+
+def matrix_to_pose(t: np.ndarray) -> np.ndarray:
+    """[4 x 4] homogeneous transform to a [7] pose."""
+    return np.concatenate([t[:3, 3], matrix_to_quaternion(t[:3, :3])])
+
+
+def relative_pose(parent_in_world: np.ndarray, child_in_world: np.ndarray) -> np.ndarray:
+    """The child's pose in the parent's frame, both given in a common world frame: [7]."""
+    t = np.linalg.inv(pose_to_matrix(parent_in_world)) @ pose_to_matrix(child_in_world)
+    return matrix_to_pose(t)
+
+
+def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a [7] pose to points [N x 3]."""
+    r = quaternion_to_matrix(np.asarray(pose)[3:7])
+    return np.asarray(points, dtype=np.float64) @ r.T + np.asarray(pose, dtype=np.float64)[:3]
