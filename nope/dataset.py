@@ -1,8 +1,15 @@
-"""Pairs of observations with ground truth, and the on-disk dataset format (docs/dataset-format.md)."""
+"""Pairs of observations with ground truth, and the on-disk format (docs/dataset-format.md)."""
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -31,3 +38,251 @@ def true_correspondences(ego_ids: np.ndarray, mate_ids: np.ndarray) -> np.ndarra
     ego_ids, mate_ids = np.asarray(ego_ids), np.asarray(mate_ids)
     same = (ego_ids[:, None] == mate_ids[None, :]) & (ego_ids[:, None] >= 0)
     return np.argwhere(same).astype(np.int64).reshape(-1, 2)
+
+
+# --- on-disk format -----------------------------------------------------------------------
+
+FORMAT_NAME = "nope-v2x-dataset"
+FORMAT_VERSION = 1
+SPLITS = ("train", "test")
+
+# Arrays of one shard file, with dtype and shape; N_total = sum of nodes over all views.
+SHARD_ARRAYS = {
+    "view_offsets": ("int64", "[V+1]"),  # nodes of view v are rows offsets[v]:offsets[v+1]
+    "view_pose": ("float64", "[V x 7]"),  # observer pose in the town frame (ground truth)
+    "view_vehicle": ("int32", "[V]"),
+    "view_step": ("int32", "[V]"),
+    "positions": ("float32", "[N_total x 3]"),  # estimated, observer frame
+    "features": ("float16", "[N_total x D]"),
+    "class_ids": ("int16", "[N_total]"),
+    "confidences": ("float32", "[N_total]"),
+    "object_ids": ("int64", "[N_total]"),  # -1 = false positive
+    "true_positions": ("float32", "[N_total x 3]"),  # ground truth, observer frame
+    "pair_views": ("int32", "[P x 2]"),  # (ego view, teammate view)
+    "pair_pose": ("float64", "[P x 7]"),  # teammate pose in the ego frame
+    "pair_overlap": ("bool", "[P]"),
+    "pair_hard_negative": ("bool", "[P]"),
+}
+
+
+class DatasetError(ValueError):
+    """A dataset on disk is missing, incomplete or corrupt; the message says what and where."""
+
+
+@dataclass
+class Shard:
+    """One shard in memory: the arrays of SHARD_ARRAYS."""
+
+    arrays: dict[str, np.ndarray]
+
+    @property
+    def num_pairs(self) -> int:
+        return len(self.arrays["pair_views"])
+
+    @property
+    def num_views(self) -> int:
+        return len(self.arrays["view_offsets"]) - 1
+
+    def view_slice(self, view: int) -> slice:
+        offsets = self.arrays["view_offsets"]
+        return slice(int(offsets[view]), int(offsets[view + 1]))
+
+    def graph(self, view: int) -> ObservationGraph:
+        a, rows = self.arrays, self.view_slice(view)
+        return ObservationGraph(
+            a["positions"][rows],
+            a["features"][rows].astype(np.float32),
+            a["class_ids"][rows],
+            a["confidences"][rows],
+        )
+
+    def pair(self, k: int) -> PairRecord:
+        a = self.arrays
+        ego_view, mate_view = (int(v) for v in a["pair_views"][k])
+        return PairRecord(
+            ego=self.graph(ego_view),
+            mate=self.graph(mate_view),
+            ego_object_ids=a["object_ids"][self.view_slice(ego_view)],
+            mate_object_ids=a["object_ids"][self.view_slice(mate_view)],
+            relative_pose=a["pair_pose"][k],
+            overlap=bool(a["pair_overlap"][k]),
+            hard_negative=bool(a["pair_hard_negative"][k]),
+        )
+
+    def validate(self, name: str, feature_dim: int) -> None:
+        a = self.arrays
+        for key, (dtype, _) in SHARD_ARRAYS.items():
+            if key not in a:
+                raise DatasetError(f"{name}: array '{key}' is missing")
+            if a[key].dtype != np.dtype(dtype):
+                raise DatasetError(
+                    f"{name}: array '{key}' has dtype {a[key].dtype}, expected {dtype}"
+                )
+        offsets, total = a["view_offsets"], len(a["positions"])
+        views = len(offsets) - 1
+        if views < 0 or offsets[0] != 0 or offsets[-1] != total or np.any(np.diff(offsets) < 0):
+            raise DatasetError(f"{name}: view_offsets do not partition the {total} nodes")
+        node_shapes = {
+            "positions": (total, 3),
+            "features": (total, feature_dim),
+            "class_ids": (total,),
+            "confidences": (total,),
+            "object_ids": (total,),
+            "true_positions": (total, 3),
+        }
+        view_shapes = {"view_pose": (views, 7), "view_vehicle": (views,), "view_step": (views,)}
+        pairs = len(a["pair_views"])
+        pair_shapes = {
+            "pair_views": (pairs, 2),
+            "pair_pose": (pairs, 7),
+            "pair_overlap": (pairs,),
+            "pair_hard_negative": (pairs,),
+        }
+        for key, shape in {**node_shapes, **view_shapes, **pair_shapes}.items():
+            if a[key].shape != shape:
+                raise DatasetError(
+                    f"{name}: array '{key}' has shape {a[key].shape}, expected {shape}"
+                )
+        if pairs and (a["pair_views"].min() < 0 or a["pair_views"].max() >= views):
+            raise DatasetError(f"{name}: pair_views index a view that does not exist")
+        if not np.isfinite(a["positions"]).all():
+            raise DatasetError(f"{name}: positions contain NaN or infinity")
+
+
+class Dataset:
+    """Read access to one split of a dataset directory (see docs/dataset-format.md)."""
+
+    def __init__(self, path: str | Path, split: str = "train"):
+        self.path = Path(path)
+        self.meta = read_meta(self.path)
+        if split not in self.meta["splits"]:
+            raise DatasetError(
+                f"{self.path}: no split '{split}' (has {', '.join(self.meta['splits'])})"
+            )
+        self.split = split
+        self.feature_dim = int(self.meta["feature_dim"])
+        self.shard_entries = self.meta["splits"][split]["shards"]
+        counts = [int(s["pairs"]) for s in self.shard_entries]
+        self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._cache: tuple[int, Shard] | None = None
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def shard(self, index: int) -> Shard:
+        if self._cache is None or self._cache[0] != index:
+            entry = self.shard_entries[index]
+            self._cache = (index, load_shard(self.path / entry["file"], self.feature_dim))
+            if self._cache[1].num_pairs != int(entry["pairs"]):
+                raise DatasetError(
+                    f"{self.path / entry['file']}: holds "
+                    f"{self._cache[1].num_pairs} pairs, meta.json says "
+                    f"{entry['pairs']}"
+                )
+        return self._cache[1]
+
+    def shards(self) -> Iterator[Shard]:
+        for index in range(len(self.shard_entries)):
+            yield self.shard(index)
+
+    def locate(self, k: int) -> tuple[int, int]:
+        """(shard index, pair index inside that shard) of pair k of the split."""
+        if not 0 <= k < len(self):
+            raise IndexError(f"pair {k} out of range: the {self.split} split has {len(self)} pairs")
+        index = int(np.searchsorted(self._starts, k, side="right") - 1)
+        return index, k - int(self._starts[index])
+
+    def __getitem__(self, k: int) -> PairRecord:
+        index, local = self.locate(k)
+        return self.shard(index).pair(local)
+
+    def __iter__(self) -> Iterator[PairRecord]:
+        for shard in self.shards():
+            for k in range(shard.num_pairs):
+                yield shard.pair(k)
+
+
+def read_meta(path: Path) -> dict:
+    meta_path = Path(path) / "meta.json"
+    if not Path(path).is_dir():
+        raise DatasetError(f"dataset directory not found: {path}")
+    if not meta_path.is_file():
+        raise DatasetError(
+            f"{path} is not a complete dataset: meta.json is missing "
+            "(was its generation interrupted?)"
+        )
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise DatasetError(f"{meta_path} is corrupt: {error}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
+        raise DatasetError(f"{meta_path} is not a {FORMAT_NAME} meta file")
+    if meta.get("version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{meta_path}: format version {meta.get('version')} is not "
+            f"supported (this reader knows version {FORMAT_VERSION})"
+        )
+    try:
+        int(meta["feature_dim"])
+        for split in meta["splits"].values():
+            for entry in split["shards"]:
+                str(entry["file"]), int(entry["pairs"])
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
+        raise DatasetError(f"{meta_path}: malformed entry ({error!r})") from None
+    return meta
+
+
+def load_shard(path: Path, feature_dim: int) -> Shard:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except FileNotFoundError:
+        raise DatasetError(f"shard file missing: {path}") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
+        raise DatasetError(f"shard file {path} is corrupt: {error}") from None
+    shard = Shard(arrays)
+    shard.validate(str(path), feature_dim)
+    return shard
+
+
+class DatasetWriter:
+    """Writes a dataset shard by shard into a temporary directory, then moves it into place,
+    so an interrupted run never leaves something that looks like a complete dataset."""
+
+    def __init__(self, path: str | Path, feature_dim: int, config: dict):
+        self.path = Path(path)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise DatasetError(
+                f"output {self.path} already exists and is not empty; choose a new directory"
+            )
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
+        self.meta = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "feature_dim": feature_dim,
+            "config": config,
+            "splits": {s: {"pairs": 0, "shards": []} for s in SPLITS},
+        }
+
+    def add_shard(self, split: str, arrays: dict[str, np.ndarray], **info) -> None:
+        index = len(self.meta["splits"][split]["shards"])
+        name = f"{split}/shard-{index:05d}.npz"
+        arrays = {k: np.asarray(v, dtype=SHARD_ARRAYS[k][0]) for k, v in arrays.items()}
+        Shard(arrays).validate(name, self.meta["feature_dim"])
+        (self.staging / split).mkdir(exist_ok=True)
+        np.savez(self.staging / name, **arrays)
+        pairs = len(arrays["pair_views"])
+        self.meta["splits"][split]["shards"].append({"file": name, "pairs": pairs, **info})
+        self.meta["splits"][split]["pairs"] += pairs
+
+    def finish(self, **summary) -> Path:
+        self.meta.update(summary)
+        (self.staging / "meta.json").write_text(json.dumps(self.meta, indent=1))
+        if self.path.exists():
+            self.path.rmdir()  # known empty
+        os.replace(self.staging, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        shutil.rmtree(self.staging, ignore_errors=True)

@@ -16,8 +16,6 @@ each other on the road. Edge lengths are still measured in 3D.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
@@ -70,34 +68,52 @@ def _path_edges(xy: np.ndarray) -> list[tuple[int, int]]:
     return [(min(a, b), max(a, b)) for a, b in zip(order[:-1].tolist(), order[1:].tolist())]
 
 
-@dataclass
 class ObservationGraph:
-    """One vehicle's observation as an object graph; all arrays share the node axis N."""
+    """One vehicle's observation as an object graph; all arrays share the node axis N.
 
-    positions: np.ndarray  # [N x 3] float32, metres, observer frame (x fwd, y left, z up)
-    features: np.ndarray  # [N x D] float32, unit norm
-    class_ids: np.ndarray  # [N] int64
-    confidences: np.ndarray  # [N] float32 in [0, 1]
-    edges: np.ndarray = field(default=None)  # [E x 2] int64, i < j; built when omitted
+    positions   [N x 3] float32, metres, observer frame (x forward, y left, z up)
+    features    [N x D] float32, unit norm
+    class_ids   [N] int64
+    confidences [N] float32 in [0, 1]
+    edges       [E x 2] int64 with i < j; Delaunay of the positions unless given
+    """
 
-    def __post_init__(self) -> None:
-        self.positions = np.ascontiguousarray(self.positions, dtype=np.float32).reshape(-1, 3)
+    def __init__(
+        self,
+        positions: np.ndarray,
+        features: np.ndarray,
+        class_ids: np.ndarray,
+        confidences: np.ndarray,
+        edges: np.ndarray | None = None,
+    ):
+        self.positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
         n = len(self.positions)
-        self.features = np.ascontiguousarray(self.features, dtype=np.float32)
+        self.features = np.ascontiguousarray(features, dtype=np.float32)
         if self.features.ndim != 2:
             raise ValueError(f"features must be [N x D], got shape {self.features.shape}")
-        self.class_ids = np.asarray(self.class_ids, dtype=np.int64).reshape(-1)
-        self.confidences = np.asarray(self.confidences, dtype=np.float32).reshape(-1)
+        self.class_ids = np.asarray(class_ids, dtype=np.int64).reshape(-1)
+        self.confidences = np.asarray(confidences, dtype=np.float32).reshape(-1)
         if not (len(self.features) == len(self.class_ids) == len(self.confidences) == n):
             raise ValueError(
                 f"node arrays disagree on N: positions {n}, features {len(self.features)}, "
                 f"class_ids {len(self.class_ids)}, confidences {len(self.confidences)}"
             )
-        if self.edges is None:
-            self.edges = delaunay_edges(self.positions)
-        self.edges = np.asarray(self.edges, dtype=np.int64).reshape(-1, 2)
-        if len(self.edges) and (self.edges.min() < 0 or self.edges.max() >= n):
-            raise ValueError(f"edge index out of range for {n} nodes")
+        if edges is not None:
+            edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+            if len(edges) and (edges.min() < 0 or edges.max() >= n):
+                raise ValueError(f"edge index out of range for {n} nodes")
+        self._edges = edges
+
+    @property
+    def edges(self) -> np.ndarray:
+        # A pure function of the positions, so built only when asked for: datasets and
+        # packets never store edges, and many observations are never triangulated.
+        if self._edges is None:
+            self._edges = delaunay_edges(self.positions)
+        return self._edges
+
+    def __repr__(self) -> str:
+        return f"ObservationGraph(nodes={self.num_nodes}, feature_dim={self.feature_dim})"
 
     @property
     def num_nodes(self) -> int:
@@ -129,6 +145,4 @@ class ObservationGraph:
 
     @classmethod
     def empty(cls, feature_dim: int = FEATURE_DIM) -> ObservationGraph:
-        return cls(
-            np.zeros((0, 3)), np.zeros((0, feature_dim)), np.zeros(0), np.zeros(0)
-        )
+        return cls(np.zeros((0, 3)), np.zeros((0, feature_dim)), np.zeros(0), np.zeros(0))

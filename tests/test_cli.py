@@ -1,0 +1,50 @@
+import json
+import subprocess
+import sys
+
+import cv2
+
+
+def v2x(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "v2x", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_help_lists_the_commands():
+    result = v2x("--help")
+    assert result.returncode == 0
+    for command in ("dataset", "stats", "show", "bench"):
+        assert command in result.stdout
+
+
+def test_dataset_stats_and_show(tmp_path):
+    out = tmp_path / "d"
+    result = v2x("dataset", "--out", out, "--pairs", 40, "--seed", 2, "--quiet")
+    assert result.returncode == 0, result.stderr
+    stats = v2x("stats", out, "--json")
+    assert stats.returncode == 0
+    report = json.loads(stats.stdout)
+    assert report["train"]["pairs"] + report["test"]["pairs"] == 40
+    text = v2x("stats", out)
+    assert "overlap fraction" in text.stdout and "hard negatives" in text.stdout
+    png = tmp_path / "pair.png"
+    shown = v2x("show", out, "--split", "train", "--pair", 1, "--out", png)
+    assert shown.returncode == 0, shown.stderr
+    image = cv2.imread(str(png))
+    assert image.shape[1] == 2 * 1280 and image.shape[0] > 720
+    missing_pair = v2x("show", out, "--pair", 10_000, "--out", png)
+    assert missing_pair.returncode == 2 and "out of range" in missing_pair.stderr
+
+
+def test_bad_input_exits_non_zero_with_a_named_problem(tmp_path):
+    result = v2x("stats", tmp_path / "nowhere")
+    assert result.returncode == 2 and "not found" in result.stderr
+    config = tmp_path / "c.json"
+    config.write_text(json.dumps({"world": {"camera_hz": 3}}))
+    result = v2x("dataset", "--out", tmp_path / "x", "--pairs", 5, "--config", config)
+    assert result.returncode == 2 and "world.camera_hz" in result.stderr
+    assert not (tmp_path / "x").exists()
+    result = v2x("dataset", "--out", tmp_path / "y", "--pairs", "many")
+    assert result.returncode == 2 and "invalid int value" in result.stderr
+    result = v2x("dataset", "--out", tmp_path / "y", "--pairs", 5, "--config", tmp_path / "no")
+    assert result.returncode == 2 and "not found" in result.stderr

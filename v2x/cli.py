@@ -1,0 +1,163 @@
+"""`v2x`: the single front door of nope-v2x."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import runpy
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+# bench/ modules behind `v2x bench NAME`; run by name so no package imports bench/
+BENCHMARKS = {
+    "dataset": "bench.dataset_speed",
+    "floor": "bench.appearance_floor",
+    "codec": "bench.codec_bench",
+    "fuzz": "bench.fuzz_codec",
+}
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+class CommandError(Exception):
+    """An error the user can fix; printed without a traceback, exit status 2."""
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from v2x.pairs import generate
+    from v2x.world import DatasetConfig
+
+    config = DatasetConfig.load(args.config) if args.config else DatasetConfig()
+    with tqdm(total=args.pairs, unit="pair", desc="dataset", disable=args.quiet) as bar:
+        path = generate(
+            config, args.out, args.pairs, args.seed, workers=args.workers, progress=bar.update
+        )
+    print(f"wrote {args.pairs} pairs to {path}")
+    return 0
+
+
+def cmd_stats(args: argparse.Namespace) -> int:
+    from nope.dataset import Dataset, read_meta
+    from nope.stats import summarize
+
+    meta = read_meta(Path(args.dataset))
+    splits = (
+        [args.split] if args.split else [s for s in meta["splits"] if meta["splits"][s]["pairs"]]
+    )
+    report = {split: summarize(Dataset(args.dataset, split)) for split in splits}
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    for split, s in report.items():
+        o, c = s["objects_per_view"], s["correspondences_per_overlapping_pair"]
+        print(
+            f"[{split}] {s['pairs']} pairs from {s['towns']} towns, {s['views']} views\n"
+            f"  overlap fraction            {s['overlap_fraction']:.3f}\n"
+            f"  objects per view            mean {o['mean']:.1f}  p5 {o['p5']:.0f}  "
+            f"p95 {o['p95']:.0f}\n"
+            f"  true matches per overlap    mean {c['mean']:.1f}  p5 {c['p5']:.0f}  "
+            f"p95 {c['p95']:.0f}\n"
+            f"  non-covisible objects       {s['non_covisible_fraction']:.3f}\n"
+            f"  false-positive nodes        {s['false_positive_fraction']:.3f}\n"
+            f"  hard negatives (of non-ov.) {s['hard_negative_fraction']:.3f}"
+        )
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from nope.dataset import Dataset
+    from v2x.figures import pair_figure, write_png
+
+    dataset = Dataset(args.dataset, args.split)
+    try:
+        image = pair_figure(dataset, args.pair)
+    except IndexError as error:
+        raise CommandError(str(error)) from None
+    write_png(args.out, image)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    module = BENCHMARKS[args.name]
+    argv = ["--out", args.out] + (["--quick"] if args.quick else []) + args.extra
+    saved = sys.argv
+    sys.argv = [module] + argv
+    try:
+        runpy.run_module(module, run_name="__main__")
+    except SystemExit as done:
+        return int(done.code or 0)
+    finally:
+        sys.argv = saved
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="v2x", description="Bandwidth-constrained V2X emulator with NOPE pose estimation."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("dataset", help="generate a dataset of observation pairs")
+    p.add_argument("--out", required=True, help="new directory to write")
+    p.add_argument("--pairs", type=positive_int, required=True, help="number of pairs (train + test)")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed (towns derive from it)")
+    p.add_argument("--config", help="JSON file overriding the default world and sampling")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="processes building towns (default: all cores)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=cmd_dataset)
+
+    p = sub.add_parser("stats", help="summarize a dataset")
+    p.add_argument("dataset", help="dataset directory")
+    p.add_argument("--split", choices=["train", "test"], help="one split only")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(run=cmd_stats)
+
+    p = sub.add_parser("show", help="draw one pair: both views, matches, bird's-eye view")
+    p.add_argument("dataset", help="dataset directory")
+    p.add_argument("--pair", type=int, default=0, help="pair index within the split")
+    p.add_argument("--split", choices=["train", "test"], default="test")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.set_defaults(run=cmd_show)
+
+    p = sub.add_parser("bench", help="run a benchmark from bench/")
+    p.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
+    p.add_argument("--out", default="out/bench", help="directory for JSON and plots")
+    p.add_argument("--quick", action="store_true", help="small size, for smoke tests")
+    p.add_argument("extra", nargs=argparse.REMAINDER, help="passed on to the benchmark")
+    p.set_defaults(run=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from nope.dataset import DatasetError
+    from v2x.world import ConfigError
+
+    run: Callable[[argparse.Namespace], int] = args.run
+    try:
+        return run(args)
+    except (CommandError, ConfigError, DatasetError) as error:
+        print(f"v2x {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"v2x {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

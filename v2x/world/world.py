@@ -1,0 +1,146 @@
+"""The driving world: a town, its traffic and the connected vehicles' sensors, at 10 Hz.
+
+Everything is a pure function of (config, seed): stepping a copy of the world in another
+process and observing one vehicle there gives exactly the same observation, which is what
+lets every vehicle process of the emulator run its own copy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nope.graph import ObservationGraph
+from nope.pose import quaternion_from_yaw
+from v2x.world.appearance import Encoder, LatentAppearance, ViewedObjects
+from v2x.world.config import WorldConfig
+from v2x.world.sensor import Camera, Detections, detect, visible_objects
+from v2x.world.town import Objects, Town
+from v2x.world.traffic import Traffic
+
+
+@dataclass
+class Observation:
+    """One connected vehicle's camera frame: the graph it would send, and ground truth."""
+
+    vehicle: int  # index of the connected vehicle
+    step: int  # world step at capture
+    pose: np.ndarray  # [7] vehicle pose in the world frame (ground truth, never sent)
+    graph: ObservationGraph  # nodes sorted by estimated range, nearest first
+    object_ids: np.ndarray  # [N] world object id per node, -1 = false positive
+    groups: np.ndarray  # [N] look-alike group per node
+    true_positions: np.ndarray  # [N x 3] true box centres, vehicle frame
+    occlusion: np.ndarray  # [N]
+    boxes2d: np.ndarray  # [N x 4] image boxes
+
+    @property
+    def timestamp_ns(self) -> int:
+        return int(round(self.step * 1e8))  # 10 Hz: 100 ms per step
+
+
+class World:
+    def __init__(
+        self, config: WorldConfig | None = None, seed: int = 0, encoder: Encoder | None = None
+    ):
+        self.config = config or WorldConfig()
+        self.config.validate()
+        self.seed = seed
+        self.town = Town(self.config, seed)
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2,)))
+        self.traffic = Traffic(self.town, self.config, rng, first_id=len(self.town.static))
+        self.camera = Camera.from_config(self.config)
+        total = len(self.town.static) + len(self.traffic.ids)
+        self.encoder = encoder or LatentAppearance(
+            self.config.feature_dim,
+            seed,
+            total,
+            self.config.appearance_noise,
+            self.config.appearance_noise_far,
+            self.config.appearance_noise_occluded,
+            self.config.max_range_m,
+        )
+        self.step_index = 0
+        self._objects: Objects | None = None
+        self._poses: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.config.hz
+
+    @property
+    def num_connected(self) -> int:
+        return self.config.connected_vehicles
+
+    def step(self, count: int = 1) -> None:
+        for _ in range(count):
+            self.traffic.step(self.dt)
+            self.step_index += 1
+        self._objects = self._poses = None
+
+    def objects(self) -> Objects:
+        """All objects, static and moving, at the current step."""
+        if self._objects is None:
+            self._objects = Objects.concat([self.town.static, self.traffic.objects()])
+        return self._objects
+
+    def vehicle_state(self, vehicle: int) -> tuple[np.ndarray, float]:
+        if self._poses is None:
+            self._poses = self.traffic.poses()
+        xy, yaw = self._poses
+        return xy[vehicle], float(yaw[vehicle])
+
+    def vehicle_pose(self, vehicle: int) -> np.ndarray:
+        xy, yaw = self.vehicle_state(vehicle)
+        return np.concatenate([xy, [0.0], quaternion_from_yaw(yaw)])
+
+    def vehicle_object_id(self, vehicle: int) -> int:
+        return int(self.traffic.ids[vehicle])
+
+    def observe(self, vehicle: int) -> Observation:
+        """What connected vehicle `vehicle` sees now; noise is seeded by (seed, step, vehicle)."""
+        rng = np.random.default_rng(
+            np.random.SeedSequence(self.seed, spawn_key=(4, self.step_index, vehicle))
+        )
+        xy, yaw = self.vehicle_state(vehicle)
+        objects = self.objects()
+        index, occlusion, boxes = visible_objects(
+            objects,
+            xy,
+            yaw,
+            self.camera,
+            self.config,
+            self.town.buildings,
+            exclude_id=self.vehicle_object_id(vehicle),
+        )
+        found = detect(objects, index, occlusion, boxes, xy, yaw, self.camera, self.config, rng)
+        return self._to_observation(vehicle, found, rng)
+
+    def _to_observation(
+        self, vehicle: int, found: Detections, rng: np.random.Generator
+    ) -> Observation:
+        ranges = np.linalg.norm(found.positions, axis=1)
+        view = ViewedObjects(
+            found.ids,
+            found.classes,
+            found.groups,
+            found.relative_yaw,
+            np.linalg.norm(found.true_positions, axis=1),
+            found.occlusion,
+        )
+        features = self.encoder.encode(view, rng)
+        order = np.lexsort((np.arange(len(ranges)), ranges))  # nearest first, stable
+        graph = ObservationGraph(
+            found.positions[order], features[order], found.classes[order], found.confidences[order]
+        )
+        return Observation(
+            vehicle,
+            self.step_index,
+            self.vehicle_pose(vehicle),
+            graph,
+            found.ids[order],
+            found.groups[order],
+            found.true_positions[order].astype(np.float32),
+            found.occlusion[order].astype(np.float32),
+            found.boxes2d[order].astype(np.float32),
+        )
