@@ -249,12 +249,17 @@ class DatasetWriter:
     """Writes a dataset shard by shard into a temporary directory, then moves it into place,
     so an interrupted run never leaves something that looks like a complete dataset."""
 
-    def __init__(self, path: str | Path, feature_dim: int, config: dict):
+    def __init__(self, path: str | Path, feature_dim: int, config: dict, overwrite: bool = False):
         self.path = Path(path)
+        self.replaces = False
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-            raise DatasetError(
-                f"output {self.path} already exists and is not empty; choose a new directory"
-            )
+            if not overwrite:
+                raise DatasetError(
+                    f"output {self.path} already exists and is not empty; "
+                    "choose a new directory (or --overwrite a dataset)"
+                )
+            read_meta(self.path)  # only ever replace something that is a dataset
+            self.replaces = True
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
         self.meta = {
@@ -279,9 +284,15 @@ class DatasetWriter:
     def finish(self, **summary) -> Path:
         self.meta.update(summary)
         (self.staging / "meta.json").write_text(json.dumps(self.meta, indent=1))
-        if self.path.exists():
-            self.path.rmdir()  # known empty
-        os.replace(self.staging, self.path)
+        if self.replaces:  # the old dataset stays complete until the new one is
+            retired = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old.", dir=self.path.parent))
+            os.replace(self.path, retired / "data")
+            os.replace(self.staging, self.path)
+            shutil.rmtree(retired, ignore_errors=True)
+        else:
+            if self.path.exists():
+                self.path.rmdir()  # known empty
+            os.replace(self.staging, self.path)
         return self.path
 
     def abort(self) -> None:

@@ -45,6 +45,6 @@ def test_bad_input_exits_non_zero_with_a_named_problem(tmp_path):
     assert result.returncode == 2 and "world.camera_hz" in result.stderr
     assert not (tmp_path / "x").exists()
     result = v2x("dataset", "--out", tmp_path / "y", "--pairs", "many")
-    assert result.returncode == 2 and "invalid int value" in result.stderr
+    assert result.returncode == 2 and "argument --pairs" in result.stderr
     result = v2x("dataset", "--out", tmp_path / "y", "--pairs", 5, "--config", tmp_path / "no")
     assert result.returncode == 2 and "not found" in result.stderr

@@ -11,8 +11,11 @@ from v2x.world import ConfigError, DatasetConfig
 
 
 def digest(path):
-    return {str(f.relative_to(path)): hashlib.sha256(f.read_bytes()).hexdigest()
-            for f in sorted(path.rglob("*")) if f.is_file()}
+    return {
+        str(f.relative_to(path)): hashlib.sha256(f.read_bytes()).hexdigest()
+        for f in sorted(path.rglob("*"))
+        if f.is_file()
+    }
 
 
 def test_same_seed_gives_a_byte_identical_dataset(tmp_path):
@@ -55,12 +58,21 @@ def test_pairs_carry_consistent_ground_truth(small_dataset):
 
 def test_stats_report_every_field(small_dataset):
     stats = summarize(Dataset(small_dataset, "test"))
-    for key in ("pairs", "overlap_fraction", "objects_per_view", "non_covisible_fraction",
-                "correspondences_per_overlapping_pair", "hard_negative_fraction"):
+    for key in (
+        "pairs",
+        "overlap_fraction",
+        "objects_per_view",
+        "non_covisible_fraction",
+        "correspondences_per_overlapping_pair",
+        "hard_negative_fraction",
+    ):
         assert key in stats
     assert set(stats["objects_per_view"]) == {"mean", "p5", "p95"}
-    assert stats["objects_per_view"]["p5"] <= stats["objects_per_view"]["mean"] \
+    assert (
+        stats["objects_per_view"]["p5"]
+        <= stats["objects_per_view"]["mean"]
         <= stats["objects_per_view"]["p95"]
+    )
 
 
 def test_existing_output_is_never_overwritten(tmp_path):
@@ -70,6 +82,21 @@ def test_existing_output_is_never_overwritten(tmp_path):
     with pytest.raises(DatasetError, match="already exists"):
         generate(DatasetConfig(), out, 10, seed=0)
     assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_overwrite_replaces_only_a_dataset(tmp_path):
+    config = DatasetConfig()
+    config.sampling.pairs_per_town = 20
+    out = generate(config, tmp_path / "d", 20, seed=0)
+    generate(config, out, 30, seed=1, overwrite=True)
+    assert len(Dataset(out, "train")) + len(Dataset(out, "test")) == 30
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "a.txt").write_text("keep")
+    with pytest.raises(DatasetError, match="meta.json is missing"):
+        generate(config, other, 20, seed=0, overwrite=True)
+    assert (other / "a.txt").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d", "notes"]
 
 
 def test_interrupted_generation_leaves_nothing_behind(tmp_path):
@@ -112,11 +139,22 @@ def test_corrupt_datasets_are_named(small_dataset, tmp_path):
 
 def test_writer_validates_shapes(tmp_path):
     writer = DatasetWriter(tmp_path / "d", 4, {})
-    bad = {"view_offsets": [0, 2], "view_pose": np.zeros((1, 7)), "view_vehicle": [0],
-           "view_step": [0], "positions": np.zeros((3, 3)), "features": np.zeros((3, 4)),
-           "class_ids": [0, 0, 0], "confidences": [1, 1, 1], "object_ids": [1, 2, 3],
-           "true_positions": np.zeros((3, 3)), "pair_views": [[0, 0]],
-           "pair_pose": np.zeros((1, 7)), "pair_overlap": [True], "pair_hard_negative": [False]}
+    bad = {
+        "view_offsets": [0, 2],
+        "view_pose": np.zeros((1, 7)),
+        "view_vehicle": [0],
+        "view_step": [0],
+        "positions": np.zeros((3, 3)),
+        "features": np.zeros((3, 4)),
+        "class_ids": [0, 0, 0],
+        "confidences": [1, 1, 1],
+        "object_ids": [1, 2, 3],
+        "true_positions": np.zeros((3, 3)),
+        "pair_views": [[0, 0]],
+        "pair_pose": np.zeros((1, 7)),
+        "pair_overlap": [True],
+        "pair_hard_negative": [False],
+    }
     with pytest.raises(DatasetError, match="view_offsets"):
         writer.add_shard("train", bad)
     writer.abort()

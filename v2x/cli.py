@@ -39,7 +39,13 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     config = DatasetConfig.load(args.config) if args.config else DatasetConfig()
     with tqdm(total=args.pairs, unit="pair", desc="dataset", disable=args.quiet) as bar:
         path = generate(
-            config, args.out, args.pairs, args.seed, workers=args.workers, progress=bar.update
+            config,
+            args.out,
+            args.pairs,
+            args.seed,
+            workers=args.workers,
+            progress=bar.update,
+            overwrite=args.overwrite,
         )
     print(f"wrote {args.pairs} pairs to {path}")
     return 0
@@ -109,7 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("dataset", help="generate a dataset of observation pairs")
     p.add_argument("--out", required=True, help="new directory to write")
-    p.add_argument("--pairs", type=positive_int, required=True, help="number of pairs (train + test)")
+    p.add_argument(
+        "--pairs", type=positive_int, required=True, help="number of pairs (train + test)"
+    )
     p.add_argument("--seed", type=int, default=0, help="dataset seed (towns derive from it)")
     p.add_argument("--config", help="JSON file overriding the default world and sampling")
     p.add_argument(
@@ -117,6 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=os.cpu_count() or 1,
         help="processes building towns (default: all cores)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace OUT if it holds a dataset (only once the new one is complete)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=cmd_dataset)

@@ -18,6 +18,7 @@ import numpy as np
 from nope.dataset import DatasetWriter
 from nope.pose import relative_pose
 from v2x.world import DatasetConfig, Observation, World
+from v2x.world.sensor import Detections
 
 SPLIT_CODE = {"train": 1, "test": 2}
 
@@ -59,12 +60,9 @@ class ViewSummary:
     groups: frozenset[int]  # their look-alike groups
 
     @classmethod
-    def of(cls, observation: Observation) -> ViewSummary:
-        real = observation.object_ids >= 0
-        return cls(
-            frozenset(observation.object_ids[real].tolist()),
-            frozenset(observation.groups[real].tolist()),
-        )
+    def of(cls, found: Detections) -> ViewSummary:
+        real = found.ids >= 0
+        return cls(frozenset(found.ids[real].tolist()), frozenset(found.groups[real].tolist()))
 
 
 def classify(ego: ViewSummary, mate: ViewSummary) -> tuple[bool, bool]:
@@ -89,8 +87,8 @@ def sample_town(config: DatasetConfig, job: TownJob) -> dict[str, np.ndarray]:
     for _ in range(max_instants):
         if need_overlap + need_negative == 0:
             break
-        observations = [world.observe(v) for v in range(world.num_connected)]
-        summaries = [ViewSummary.of(o) for o in observations]
+        detections = [world.detect(v) for v in range(world.num_connected)]
+        summaries = [ViewSummary.of(d) for d in detections]
         overlapping, hard, easy = [], [], []
         for i, ego in enumerate(summaries):
             for j, mate in enumerate(summaries):
@@ -124,8 +122,8 @@ def sample_town(config: DatasetConfig, job: TownJob) -> dict[str, np.ndarray]:
             for v in (i, j):
                 if v not in index_of:
                     index_of[v] = len(views)
-                    views.append(observations[v])
-            pose = relative_pose(observations[i].pose, observations[j].pose)
+                    views.append(world.describe(v, detections[v]))
+            pose = relative_pose(world.vehicle_pose(i), world.vehicle_pose(j))
             pairs.append((index_of[i], index_of[j], pose, overlap, is_hard))
         world.step(sampling.sample_every_steps)
     if need_overlap + need_negative:
@@ -185,6 +183,7 @@ def generate(
     seed: int,
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
+    overwrite: bool = False,
 ) -> Path:
     """Write a dataset of `pairs` pairs to `out`, one town at a time (memory stays bounded
     by a town's shard). Towns are built by `workers` processes, results written in order."""
@@ -192,7 +191,7 @@ def generate(
     if pairs < 1:
         raise ValueError("--pairs must be at least 1")
     jobs = plan(config, pairs, seed)
-    writer = DatasetWriter(out, config.world.feature_dim, config.to_dict())
+    writer = DatasetWriter(out, config.world.feature_dim, config.to_dict(), overwrite)
     try:
         for job, arrays in _results(config, jobs, workers):
             writer.add_shard(job.split, arrays, town_seed=job.seed)

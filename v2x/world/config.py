@@ -135,7 +135,7 @@ class SamplingConfig:
     warmup_steps: int = 20  # steps before the first sample, so traffic mixes
     overlap_fraction: float = 0.5  # share of overlapping pairs
     hard_negative_share: float = 0.7  # preferred share of hard negatives among non-overlapping
-    max_pairs_per_instant: int = 12  # limits how often one instant's views are reused
+    max_pairs_per_instant: int = 20  # limits how often one instant's views are reused
     test_fraction: float = 0.1  # pairs in the test split (its towns are never trained on)
 
     def validate(self) -> None:

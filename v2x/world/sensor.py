@@ -6,6 +6,7 @@ frame (OpenCV): x right, y down, z forward, at `camera_height_m` above the origi
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,6 +104,9 @@ class Detections:
     occlusion: np.ndarray  # [K] fraction hidden by nearer objects
     relative_yaw: np.ndarray  # [K] object heading relative to the line of sight
     boxes2d: np.ndarray  # [K x 4] u0, v0, u1, v1 pixels (clipped to the image)
+
+    def reordered(self, order: np.ndarray) -> Detections:
+        return Detections(*(getattr(self, f.name)[order] for f in dataclasses.fields(self)))
 
 
 def visible_objects(

@@ -98,7 +98,12 @@ class World:
         return int(self.traffic.ids[vehicle])
 
     def observe(self, vehicle: int) -> Observation:
-        """What connected vehicle `vehicle` sees now; noise is seeded by (seed, step, vehicle)."""
+        """What connected vehicle `vehicle` sees now, as the graph it would send."""
+        return self.describe(vehicle, self.detect(vehicle))
+
+    def detect(self, vehicle: int) -> Detections:
+        """The detector's output for `vehicle` now, nearest first; noise is seeded by
+        (seed, step, vehicle), so every copy of the world detects the same."""
         rng = np.random.default_rng(
             np.random.SeedSequence(self.seed, spawn_key=(4, self.step_index, vehicle))
         )
@@ -114,12 +119,15 @@ class World:
             exclude_id=self.vehicle_object_id(vehicle),
         )
         found = detect(objects, index, occlusion, boxes, xy, yaw, self.camera, self.config, rng)
-        return self._to_observation(vehicle, found, rng)
-
-    def _to_observation(
-        self, vehicle: int, found: Detections, rng: np.random.Generator
-    ) -> Observation:
         ranges = np.linalg.norm(found.positions, axis=1)
+        return found.reordered(np.lexsort((np.arange(len(ranges)), ranges)))
+
+    def describe(self, vehicle: int, found: Detections) -> Observation:
+        """Add the appearance features to detections made at the current step. Kept apart
+        from detection because features cost most and many detections are never sent."""
+        rng = np.random.default_rng(
+            np.random.SeedSequence(self.seed, spawn_key=(6, self.step_index, vehicle))
+        )
         view = ViewedObjects(
             found.ids,
             found.classes,
@@ -129,18 +137,15 @@ class World:
             found.occlusion,
         )
         features = self.encoder.encode(view, rng)
-        order = np.lexsort((np.arange(len(ranges)), ranges))  # nearest first, stable
-        graph = ObservationGraph(
-            found.positions[order], features[order], found.classes[order], found.confidences[order]
-        )
+        graph = ObservationGraph(found.positions, features, found.classes, found.confidences)
         return Observation(
             vehicle,
             self.step_index,
             self.vehicle_pose(vehicle),
             graph,
-            found.ids[order],
-            found.groups[order],
-            found.true_positions[order].astype(np.float32),
-            found.occlusion[order].astype(np.float32),
-            found.boxes2d[order].astype(np.float32),
+            found.ids,
+            found.groups,
+            found.true_positions.astype(np.float32),
+            found.occlusion.astype(np.float32),
+            found.boxes2d.astype(np.float32),
         )
