@@ -1,0 +1,364 @@
+"""The channel process: shapes every vehicle's packets like a radio and republishes them.
+
+    vehicles --put--> v2x/<run>/tx/<vehicle> --> [Shaper] --> v2x/<run>/rx/<vehicle> --> egos
+
+Zenoh calls the subscriber callback on its own threads, so the callback only timestamps the
+sample and puts it on a thread-safe queue; one shaping loop owns the Shaper, sleeps until
+the next departure, delivery or arrival, and publishes each packet unchanged (payload,
+encoding, attachment) at its delivery time. Times are time.monotonic(), which on Linux is
+one clock for every process on the machine, so event logs of different processes compare.
+
+The event log is JSON lines, one event per line and flushed per line, so a run that is
+killed still leaves every event up to then:
+
+    {"event": "start", "run", "config", "monotonic", "wall"}
+    {"event": "offered", "id", "sender", "bytes", "t"}
+    {"event": "dropped", "reason": "queue", "id", "sender", "bytes", "t"}
+    {"event": "dropped", "reason": "loss", "id", "sender", "bytes", "arrival", "departure"}
+    {"event": "delivered", "id", "sender", "bytes", "arrival", "departure", "delivered",
+     "published"}
+    {"event": "stats", ...the dict run_channel returns}
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import queue
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import zenoh
+
+from v2x.shaper import Departure, Shaper, ShaperConfig
+from v2x.transport import (
+    CHANNEL_ID,
+    StopEvent,
+    alive_key,
+    declare_data_publisher,
+    open_session,
+    tx_all,
+)
+
+POLL_S = 0.05  # longest sleep, so a stop request is noticed within 50 ms
+MAX_BATCH = 256  # arrivals taken in one go before departures are looked at again
+
+EventSink = Callable[[dict[str, Any]], None]
+
+
+class EventLog:
+    """Events as JSON lines in a file (one flush per line) and/or dicts to a callback.
+
+    Offered and delivered events are written with f-strings: json.dumps spends most of its
+    time on floats, and at 10,000 packets/s that was 40 % of the channel's work. The lines
+    are the JSON that json.dumps would write (floats as repr, names through json.dumps).
+    """
+
+    def __init__(self, path: str | Path | None = None, callback: EventSink | None = None):
+        self.file: IO[str] | None = None
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            self.file = open(path, "w", buffering=1)  # line-buffered: one flush per line
+        self.callback = callback
+        self.names: dict[str, str] = {}  # sender -> its JSON string, computed once
+
+    def event(self, event: dict[str, Any]) -> None:
+        if self.file is not None:
+            self.file.write(json.dumps(event) + "\n")
+        if self.callback is not None:
+            self.callback(event)
+
+    def _name(self, sender: str) -> str:
+        name = self.names.get(sender)
+        if name is None:
+            name = self.names[sender] = json.dumps(sender)
+        return name
+
+    def offered(self, packet_id: int, sender: str, size: int, t: float) -> None:
+        if self.file is not None:
+            self.file.write(
+                f'{{"event": "offered", "id": {packet_id}, "sender": {self._name(sender)}, '
+                f'"bytes": {size}, "t": {t!r}}}\n'
+            )
+        if self.callback is not None:
+            self.callback(
+                {"event": "offered", "id": packet_id, "sender": sender, "bytes": size, "t": t}
+            )
+
+    def delivered(self, departure: Departure, published: float) -> None:
+        d = departure
+        if self.file is not None:
+            self.file.write(
+                f'{{"event": "delivered", "id": {d.packet_id}, '
+                f'"sender": {self._name(d.sender)}, "bytes": {d.size_bytes}, '
+                f'"arrival": {d.arrival_time!r}, "departure": {d.departure_time!r}, '
+                f'"delivered": {d.delivered_time!r}, "published": {published!r}}}\n'
+            )
+        if self.callback is not None:
+            self.callback(
+                {
+                    "event": "delivered",
+                    "id": d.packet_id,
+                    "sender": d.sender,
+                    "bytes": d.size_bytes,
+                    "arrival": d.arrival_time,
+                    "departure": d.departure_time,
+                    "delivered": d.delivered_time,
+                    "published": published,
+                }
+            )
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()
+
+
+@dataclass(slots=True)
+class _Arrival:
+    time: float
+    key: str
+    sample: zenoh.Sample
+
+
+@dataclass(slots=True)
+class _Held:
+    """What the channel keeps of a packet between arrival and delivery."""
+
+    sender: str
+    rx_key: str
+    sample: zenoh.Sample
+
+
+class Channel:
+    """The shaping loop; run_channel() is the usual way in."""
+
+    def __init__(
+        self,
+        run_id: str,
+        config: ShaperConfig,
+        session: zenoh.Session,
+        log: EventLog,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.run_id = run_id
+        self.config = config
+        self.session = session
+        self.log = log
+        self.clock = clock
+        self.shaper = Shaper(config)
+        self.inbox: queue.SimpleQueue[_Arrival] = queue.SimpleQueue()
+        self.held: dict[int, _Held] = {}  # packet id -> packet, until it departs or drops
+        self.due: list[tuple[float, int, Departure]] = []  # heap of (delivered, seq, departure)
+        self.publishers: dict[str, zenoh.Publisher] = {}
+        self.next_id = 0
+        self.last_time = clock()  # the shaper's clock must never go backwards
+        self.tx_prefix = tx_all(run_id)[: -len("**")]
+        self.rx_prefix = self.tx_prefix[: -len("tx/")] + "rx/"
+        self.ignored_samples = 0
+        self.published: dict[str, list[int]] = {}  # sender -> [packets, bytes]
+        self.lag_sum = 0.0
+        self.lag_max = 0.0
+        self.started = clock()
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        """Zenoh callback (Zenoh's thread): keep it tiny, the loop does the work."""
+        self.inbox.put(_Arrival(self.clock(), str(sample.key_expr), sample))
+
+    def run(self, stop_event: StopEvent) -> None:
+        while not stop_event.is_set():
+            self._receive(timeout=self._time_to_next_event())
+            self._collect()
+            self._publish_due()
+
+    def _time_to_next_event(self) -> float:
+        """Until the next departure from the radio or the next delivery (POLL_S at most)."""
+        wake = self.shaper.next_event_time()
+        if self.due and (wake is None or self.due[0][0] < wake):
+            wake = self.due[0][0]
+        if wake is None:
+            return POLL_S
+        return min(POLL_S, max(0.0, wake - self.clock()))
+
+    def _receive(self, timeout: float) -> None:
+        """Wait up to `timeout` for an arrival, then take what else has queued meanwhile.
+
+        At most MAX_BATCH per call, so a flood of arrivals cannot hold up deliveries.
+        """
+        try:
+            self._offer(self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait())
+            for _ in range(MAX_BATCH - 1):
+                self._offer(self.inbox.get_nowait())
+        except queue.Empty:
+            pass
+
+    def _shaper_time(self, t: float) -> float:
+        # Arrivals are stamped on Zenoh's threads, so a stamp can be a hair older than the
+        # time the loop last gave the shaper; the shaper's clock must not go backwards.
+        self.last_time = max(self.last_time, t)
+        return self.last_time
+
+    def _offer(self, arrival: _Arrival) -> None:
+        sample = arrival.sample
+        if sample.kind != zenoh.SampleKind.PUT or not arrival.key.startswith(self.tx_prefix):
+            self.ignored_samples += 1  # a delete has no payload to carry
+            return
+        sender = arrival.key[len(self.tx_prefix) :]
+        now = self._shaper_time(arrival.time)
+        packet_id = self.next_id
+        self.next_id += 1
+        size = len(sample.payload)
+        self.log.offered(packet_id, sender, size, now)
+        admission = self.shaper.offer(packet_id, sender, size, now)
+        for drop in admission.evicted:
+            del self.held[drop.packet_id]
+            self.log.event(
+                {
+                    "event": "dropped",
+                    "reason": drop.reason,
+                    "id": drop.packet_id,
+                    "sender": drop.sender,
+                    "bytes": drop.size_bytes,
+                    "t": drop.time,
+                }
+            )
+        if admission.accepted:
+            self.held[packet_id] = _Held(sender, self.rx_prefix + sender, sample)
+        else:
+            self.log.event(
+                {
+                    "event": "dropped",
+                    "reason": admission.reason,
+                    "id": packet_id,
+                    "sender": sender,
+                    "bytes": size,
+                    "t": now,
+                }
+            )
+
+    def _collect(self) -> None:
+        for departure in self.shaper.departures(self._shaper_time(self.clock())):
+            if departure.lost:
+                del self.held[departure.packet_id]
+                self.log.event(
+                    {
+                        "event": "dropped",
+                        "reason": "loss",
+                        "id": departure.packet_id,
+                        "sender": departure.sender,
+                        "bytes": departure.size_bytes,
+                        "arrival": departure.arrival_time,
+                        "departure": departure.departure_time,
+                    }
+                )
+            else:
+                heapq.heappush(self.due, (departure.delivered_time, departure.seq, departure))
+
+    def _publish_due(self) -> None:
+        now = self.clock()
+        while self.due and self.due[0][0] <= now:
+            delivered, _, departure = heapq.heappop(self.due)
+            held = self.held.pop(departure.packet_id)
+            publisher = self.publishers.get(held.rx_key)
+            if publisher is None:
+                publisher = self.publishers[held.rx_key] = declare_data_publisher(
+                    self.session, held.rx_key
+                )
+            sample = held.sample
+            publisher.put(sample.payload, encoding=sample.encoding, attachment=sample.attachment)
+            published = self.clock()
+            lag = published - delivered
+            self.lag_sum += lag
+            self.lag_max = max(self.lag_max, lag)
+            counts = self.published.setdefault(held.sender, [0, 0])
+            counts[0] += 1
+            counts[1] += departure.size_bytes
+            self.log.delivered(departure, published)
+            now = published
+
+    def stats(self) -> dict[str, Any]:
+        """Counters so far. delivered_* count packets actually republished."""
+        shaper = self.shaper.stats
+        delivered_packets = sum(c[0] for c in self.published.values())
+        per_sender = {}
+        for sender, s in sorted(shaper.per_sender.items()):
+            packets, size = self.published.get(sender, (0, 0))
+            per_sender[sender] = {
+                "offered_packets": s.offered_packets,
+                "offered_bytes": s.offered_bytes,
+                "delivered_packets": packets,
+                "delivered_bytes": size,
+                "dropped_queue": s.dropped_queue,
+                "dropped_loss": s.dropped_loss,
+            }
+        return {
+            "run": self.run_id,
+            "rate_bps": self.config.rate_bps,
+            "mode": self.config.mode,
+            "drop_policy": self.config.drop_policy,
+            "seconds": self.clock() - self.started,
+            "offered_packets": shaper.offered_packets,
+            "offered_bytes": shaper.offered_bytes,
+            "delivered_packets": delivered_packets,
+            "delivered_bytes": sum(c[1] for c in self.published.values()),
+            "on_air_bytes": shaper.on_air_bytes,
+            "drops": dict(shaper.drops),
+            # Still queued in the radio or waiting out their delay when the channel stopped.
+            "pending_at_stop": len(self.held),
+            "ignored_samples": self.ignored_samples,
+            "publish_lag_mean_s": self.lag_sum / delivered_packets if delivered_packets else 0.0,
+            "publish_lag_max_s": self.lag_max,
+            "per_sender": per_sender,
+        }
+
+
+def run_channel(
+    run_id: str,
+    config: ShaperConfig,
+    connect: Sequence[str],
+    stop_event: StopEvent,
+    *,
+    event_log: str | Path | None = None,
+    on_event: EventSink | None = None,
+    mode: str = "client",
+    listen: Sequence[str] = (),
+    ready: threading.Event | None = None,
+) -> dict[str, Any]:
+    """Run the channel of run `run_id` until stop_event is set; return its final stats.
+
+    Connects to the router at `connect` (or serves as one: mode="router", listen=[...]).
+    Events go to `event_log` (JSON lines) and/or `on_event`; `ready` is set, and the
+    liveliness token v2x/<run>/alive/channel declared, once the subscriber is in place.
+    """
+    log = EventLog(event_log, on_event)
+    session = open_session(mode, listen=listen, connect=connect)
+    try:
+        channel = Channel(run_id, config, session, log)
+        log.event(
+            {
+                "event": "start",
+                "run": run_id,
+                "config": config.to_dict(),
+                "monotonic": time.monotonic(),
+                "wall": time.time(),
+            }
+        )
+        subscriber = session.declare_subscriber(tx_all(run_id), channel.on_sample)
+        token = session.liveliness().declare_token(alive_key(run_id, CHANNEL_ID))
+        if ready is not None:
+            ready.set()
+        try:
+            channel.run(stop_event)
+        finally:
+            # Also on an exception or Ctrl-C, so the log always ends with the totals.
+            token.undeclare()
+            subscriber.undeclare()
+            stats = channel.stats()
+            log.event({"event": "stats", **stats})
+        return stats
+    finally:
+        session.close()
+        log.close()
