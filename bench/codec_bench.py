@@ -1,0 +1,287 @@
+"""Codec benchmark: bytes, feature error and speed per quantizer, against pickle and savez.
+
+    python -m bench.codec_bench --out DIR [--quick]
+
+For a typical graph (30 nodes) and a large one (100 nodes), D = 384, it measures the packet
+size of every quantizer, the feature round-trip error (1 - cosine, mean and max over nodes)
+and the encode and decode time per packet (median wall time over many runs). Features come
+in two flavours: isotropic random unit vectors (the worst case for PCA) and "decaying" ones
+(a power-law covariance spectrum, closer to learned embeddings); the PCA codebooks are
+fitted on 4000 separate draws of the same generator. Prints the machine and a table, and writes
+DIR/codec.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import pickle
+import platform
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import scipy
+
+from codec import decode, encode, encoded_size, fit_pca_codebook
+from codec.codebook import Codebook
+from nope.graph import ObservationGraph
+
+DIM = 384
+CHANNEL_BPS = 7.2e6  # the V2X channel the budgets are for
+
+
+@dataclass
+class Row:
+    """One line of the table: one encoding of one graph."""
+
+    graph: str
+    method: str
+    bytes: int
+    packets_per_s: float  # how many such packets the 7.2 Mbps channel carries per second
+    err_mean: float | None  # 1 - cos on isotropic features
+    err_max: float | None
+    decay_err_mean: float | None  # 1 - cos on decaying-spectrum features
+    decay_err_max: float | None
+    encode_us: float
+    decode_us: float
+    decode_edges_us: float | None  # decode, then the receiver's Delaunay of the positions
+
+
+def unit_rows(x: np.ndarray) -> np.ndarray:
+    return (x / np.linalg.norm(x, axis=1, keepdims=True)).astype(np.float32)
+
+
+class DecayingFeatures:
+    """Unit vectors whose covariance has a power-law spectrum (variance of the i-th principal
+    direction ~ i^-1.5, random directions), a stand-in for learned embeddings, which spread
+    their energy unevenly. The top 32 / 64 directions hold 90% / 94% of the energy."""
+
+    def __init__(self, rng: np.random.Generator, exponent: float = 1.5) -> None:
+        self.rng = rng
+        self.scales = np.arange(1, DIM + 1) ** (-exponent / 2)
+        self.rotation, _ = np.linalg.qr(rng.normal(size=(DIM, DIM)))
+
+    def draw(self, count: int) -> np.ndarray:
+        return unit_rows((self.rng.normal(size=(count, DIM)) * self.scales) @ self.rotation.T)
+
+
+def make_graph(rng: np.random.Generator, n: int, features: np.ndarray) -> ObservationGraph:
+    """Detections within an 80 m sensor range, as the emulator produces them."""
+    positions = np.column_stack([rng.uniform(-80, 80, (n, 2)), rng.uniform(-1, 3, n)])
+    return ObservationGraph(positions, features, rng.integers(0, 20, n), rng.uniform(0, 1, n))
+
+
+def median_us(fn: Callable[[], object], runs: int) -> float:
+    """Median wall time of fn() in microseconds, after a short warm-up."""
+    for _ in range(min(20, runs)):
+        fn()
+    times = np.empty(runs)
+    for i in range(runs):
+        start = time.perf_counter_ns()
+        fn()
+        times[i] = time.perf_counter_ns() - start
+    return float(np.median(times) / 1000)
+
+
+def cosine_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """1 - cos per row, in float64; clipped at 0 (rounding can give -1e-17)."""
+    a, b = a.astype(np.float64), b.astype(np.float64)
+    cos = (a * b).sum(axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    return np.maximum(0.0, 1.0 - cos)
+
+
+def measure_codec(
+    name: str,
+    graph: ObservationGraph,
+    decay: ObservationGraph,
+    method: str,
+    quantizer: str,
+    codebooks: tuple[Codebook, Codebook] | None,
+    runs: int,
+) -> Row:
+    iso_cb, decay_cb = codebooks if codebooks else (None, None)
+    data = encode(graph, quantizer=quantizer, codebook=iso_cb)
+    assert len(data) == encoded_size(graph, quantizer, codebook=iso_cb)
+    registry = {iso_cb.id: iso_cb, decay_cb.id: decay_cb} if codebooks else None
+    err = cosine_error(graph.features, decode(data, codebooks=registry).graph.features)
+    decay_data = encode(decay, quantizer=quantizer, codebook=decay_cb)
+    decay_err = cosine_error(decay.features, decode(decay_data, codebooks=registry).graph.features)
+    return Row(
+        graph=name,
+        method=method,
+        bytes=len(data),
+        packets_per_s=CHANNEL_BPS / 8 / len(data),
+        err_mean=float(err.mean()),
+        err_max=float(err.max()),
+        decay_err_mean=float(decay_err.mean()),
+        decay_err_max=float(decay_err.max()),
+        encode_us=median_us(lambda: encode(graph, quantizer=quantizer, codebook=iso_cb), runs),
+        decode_us=median_us(lambda: decode(data, codebooks=registry), runs),
+        decode_edges_us=median_us(lambda: decode(data, codebooks=registry).graph.edges, runs),
+    )
+
+
+def graph_arrays(graph: ObservationGraph) -> dict[str, np.ndarray]:
+    return {
+        "positions": graph.positions,
+        "features": graph.features,
+        "class_ids": graph.class_ids,
+        "confidences": graph.confidences,
+        "edges": graph.edges,
+    }
+
+
+def savez_bytes(graph: ObservationGraph, compressed: bool) -> bytes:
+    buffer = io.BytesIO()
+    (np.savez_compressed if compressed else np.savez)(buffer, **graph_arrays(graph))
+    return buffer.getvalue()
+
+
+def savez_load(data: bytes) -> ObservationGraph:
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        return ObservationGraph(
+            z["positions"], z["features"], z["class_ids"], z["confidences"], z["edges"]
+        )
+
+
+def measure_baselines(name: str, graph: ObservationGraph, runs: int) -> list[Row]:
+    """pickle and numpy savez of the same graph (lossless, edges included)."""
+    graph.edges  # noqa: B018 - build the edges once so that every baseline carries them
+    rows = []
+    baselines = [
+        ("pickle", lambda: pickle.dumps(graph, protocol=5), pickle.loads),
+        ("np.savez", lambda: savez_bytes(graph, False), savez_load),
+        ("np.savez_compressed", lambda: savez_bytes(graph, True), savez_load),
+    ]
+    for method, dump, load in baselines:
+        data = dump()
+        rows.append(
+            Row(
+                graph=name,
+                method=method,
+                bytes=len(data),
+                packets_per_s=CHANNEL_BPS / 8 / len(data),
+                err_mean=0.0,
+                err_max=0.0,
+                decay_err_mean=0.0,
+                decay_err_max=0.0,
+                encode_us=median_us(dump, max(runs // 4, 20)),
+                decode_us=median_us(lambda data=data, load=load: load(data), max(runs // 4, 20)),
+                decode_edges_us=None,
+            )
+        )
+    return rows
+
+
+def budget_timings(graph: ObservationGraph, runs: int) -> dict[str, dict[str, object]]:
+    """encode(budget=B) with automatic quantizer choice: what it picks and what it costs."""
+    result = {}
+    for budget in (60000, 15000, 8000, 3000, 1000):
+        data = encode(graph, budget=budget)
+        packet = decode(data)
+        result[str(budget)] = {
+            "bytes": len(data),
+            "quantizer": packet.quantizer,
+            "nodes_kept": packet.graph.num_nodes,
+            "encode_us": median_us(lambda budget=budget: encode(graph, budget=budget), runs),
+        }
+    return result
+
+
+def machine() -> dict[str, object]:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "msgpack": ".".join(map(str, msgpack.version)),
+        "load_average_1min": os.getloadavg()[0],
+        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
+    }
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def print_table(rows: list[Row]) -> None:
+    header = (
+        f"{'graph':<6} {'method':<20} {'bytes':>7} {'pkt/s':>7} {'1-cos mean':>10} "
+        f"{'1-cos max':>10} {'decay max':>10} {'enc us':>8} {'dec us':>8} {'dec+E us':>8}"
+    )
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        print(
+            f"{r.graph:<6} {r.method:<20} {r.bytes:>7} {r.packets_per_s:>7.0f} "
+            f"{_fmt(r.err_mean, '10.2e')} {_fmt(r.err_max, '10.2e')} "
+            f"{_fmt(r.decay_err_max, '10.2e')} {r.encode_us:>8.1f} {r.decode_us:>8.1f} "
+            f"{_fmt(r.decode_edges_us, '8.1f')}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True, help="directory for codec.json")
+    parser.add_argument("--quick", action="store_true", help="fewer timing runs (smoke test)")
+    args = parser.parse_args(argv)
+    runs = 100 if args.quick else 2000
+
+    info = machine()
+    print("machine: " + ", ".join(f"{k}={v}" for k, v in info.items()))
+    rng = np.random.default_rng(2024)
+    decaying_source = DecayingFeatures(rng)
+    codebooks = {
+        "pca64/int8": (64, "int8"),
+        "pca32/int8": (32, "int8"),
+    }
+    fitted = {}
+    for index, (method, (k, inner)) in enumerate(codebooks.items()):
+        iso = fit_pca_codebook(unit_rows(rng.normal(size=(4000, DIM))), k, 2 * index, inner)
+        decay = fit_pca_codebook(decaying_source.draw(4000), k, 2 * index + 1, inner)
+        fitted[method] = (iso, decay)
+
+    rows: list[Row] = []
+    budgets = {}
+    for name, n in (("n=30", 30), ("n=100", 100)):
+        graph = make_graph(rng, n, unit_rows(rng.normal(size=(n, DIM))))
+        decay = make_graph(rng, n, decaying_source.draw(n))
+        for quantizer in ("float32", "float16", "int8", "int4", "sign"):
+            rows.append(measure_codec(name, graph, decay, quantizer, quantizer, None, runs))
+        for method, pair in fitted.items():
+            rows.append(measure_codec(name, graph, decay, method, "pca", pair, runs))
+        rows += measure_baselines(name, graph, runs)
+        budgets[name] = budget_timings(graph, max(runs // 4, 20))
+
+    print_table(rows)
+    for name, table in budgets.items():
+        picks = ", ".join(
+            f"{b}B->{v['quantizer']}/{v['nodes_kept']}n {v['encode_us']:.0f}us"
+            for b, v in table.items()
+        )
+        print(f"auto quantizer, {name}: {picks}")
+    info["load_average_1min_end"] = os.getloadavg()[0]
+    args.out.mkdir(parents=True, exist_ok=True)
+    report = {
+        "machine": info,
+        "runs_per_timing": runs,
+        "feature_dim": DIM,
+        "rows": [asdict(r) for r in rows],
+        "auto_budget": budgets,
+    }
+    (args.out / "codec.json").write_text(json.dumps(report, indent=1))
+    print(f"wrote {args.out / 'codec.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,338 @@
+"""encode(): an ObservationGraph to one packet that fits a byte budget.
+
+Steps: validate and quantize the node attributes (`_Nodes`), choose a quantizer and the
+nodes to keep from exact size arithmetic (`_choose`), then write header, msgpack body and
+CRC (`_write`). The choice rules are in docs/wire-format.md, section 8.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import msgpack
+import numpy as np
+
+from codec.codebook import Codebook
+from codec.quantizers import FIDELITY_ORDER, QUANTIZER_IDS, QUANTIZERS, layout, quantize
+from codec.wire import (
+    CRC,
+    HEADER,
+    MAGIC,
+    MAX_NODES_WIRE,
+    VERSION,
+    Entry,
+    Flag,
+    pack_array,
+    packet_size,
+)
+from nope.graph import ObservationGraph, delaunay_edges
+
+EDGES, DROPPED = int(Flag.EDGES), int(Flag.DROPPED)
+INT16_CM = 32767  # |position| <= 327.67 m travels as int16 cm, beyond that as int32 cm
+INT32_CM = 2**31 - 1
+
+
+def dequantize_positions(cm: np.ndarray) -> np.ndarray:
+    """Metres from integer centimetres: float32(float64(cm) / 100), on both sides of the link.
+
+    The receiver rebuilds the edges from exactly these numbers, so the sender must use the
+    same formula when it sends or predicts edges.
+    """
+    return (cm.astype(np.float64) / 100.0).astype(np.float32)
+
+
+class _Nodes:
+    """The graph's node attributes, validated and in wire units, plus the drop order.
+
+    The drop order is computed only when a budget forces dropping: encode() of a packet that
+    fits stays a handful of numpy calls.
+    """
+
+    def __init__(self, graph: ObservationGraph) -> None:
+        positions = np.asarray(graph.positions, dtype=np.float64)
+        features = np.asarray(graph.features, dtype=np.float32)
+        class_ids = np.ascontiguousarray(graph.class_ids, dtype=np.int64).reshape(-1)
+        confidences = np.asarray(graph.confidences, dtype=np.float32).reshape(-1)
+        n = len(positions)
+        if positions.shape != (n, 3) or features.ndim != 2:
+            raise ValueError("positions must be [N x 3] and features [N x D]")
+        if not len(features) == len(class_ids) == len(confidences) == n:
+            raise ValueError("graph arrays disagree on the node count")
+        if n > MAX_NODES_WIRE:
+            raise ValueError(f"at most {MAX_NODES_WIRE} nodes fit the wire format, got {n}")
+        if not 1 <= features.shape[1] <= 0xFFFF:
+            raise ValueError(f"feature dim must be in [1, 65535], got {features.shape[1]}")
+        if not np.isfinite(features).all():
+            raise ValueError("features must be finite")
+        pos_cm = np.rint(positions * 100.0)
+        peak, cls_max = 0.0, 0
+        if n:
+            peak = np.abs(pos_cm).max()
+            if not peak <= INT32_CM:  # also catches NaN and inf
+                raise ValueError("positions must be finite and within +-21474836 m")
+            # Seen as uint64, negative ids become huge: one max() checks both ends.
+            cls_max = int(class_ids.view(np.uint64).max())
+            if cls_max > 0xFFFF:
+                raise ValueError("class ids must be in [0, 65535]")
+            if np.isnan(confidences).any():
+                raise ValueError("confidences must not be NaN")
+        self.positions = positions
+        self.pos_cm = pos_cm  # [N x 3] float64 holding integer centimetres
+        self.wide_pos = bool(peak > INT16_CM)  # int32 cm needed for all the nodes
+        self.wide_cls = bool(cls_max > 0xFF)  # uint16 class ids needed for all the nodes
+        self.class_ids = class_ids
+        self.confidences = confidences
+        clipped = np.minimum(np.maximum(confidences, np.float32(0)), np.float32(1))
+        self.conf_u8 = np.rint(clipped * np.float32(255)).astype(np.uint8)
+        self.features = features
+        self.count = n
+        self.dim = features.shape[1]
+
+    @cached_property
+    def priority(self) -> np.ndarray:
+        """Node indices, most useful first: the last ones are dropped first.
+
+        Low confidence goes first (false positives sit there and match nothing), then far
+        from the sensor at the origin (noisier depth), then high index: a total order.
+        """
+        distance = np.sqrt((self.positions**2).sum(axis=1))
+        return np.lexsort((np.arange(self.count), distance, -self.confidences.astype(np.float64)))
+
+    @cached_property
+    def _prefix_wide(self) -> tuple[np.ndarray, np.ndarray]:
+        """Along `priority`: do the first i+1 nodes need int32 positions / uint16 classes?"""
+        order = self.priority
+        wide_pos = np.logical_or.accumulate(np.abs(self.pos_cm[order]).max(axis=1) > INT16_CM)
+        wide_cls = np.logical_or.accumulate(self.class_ids[order] > 0xFF)
+        return wide_pos, wide_cls
+
+    def wide(self, n: int) -> tuple[bool, bool]:
+        """(int32 positions needed, uint16 class ids needed) for the n most useful nodes."""
+        if n == self.count:
+            return self.wide_pos, self.wide_cls
+        if n == 0:
+            return False, False
+        wide_pos, wide_cls = self._prefix_wide
+        return bool(wide_pos[n - 1]), bool(wide_cls[n - 1])
+
+    def kept(self, n: int) -> np.ndarray | slice:
+        """The n most useful nodes in their original (ascending) order; a slice for all."""
+        if n == self.count:
+            return slice(None)
+        return np.sort(self.priority[:n])
+
+
+@dataclass(frozen=True)
+class _Plan:
+    quantizer: str
+    num_kept: int
+    entries: list[Entry]  # body layout
+    size: int  # exact packet length, packet_size(entries)
+    edges: np.ndarray | None  # [E x 2] when sent
+
+
+class _Planner:
+    """Body layouts and exact sizes for (quantizer, number of kept nodes) candidates."""
+
+    def __init__(self, nodes: _Nodes, codebook: Codebook | None, send_edges: bool) -> None:
+        self.nodes = nodes
+        self.codebook = codebook
+        self.send_edges = send_edges
+        self._edges: dict[int, np.ndarray] = {}  # by kept count: Delaunay is the costly part
+
+    def edges(self, n: int) -> np.ndarray:
+        if n not in self._edges:
+            cm = self.nodes.pos_cm[self.nodes.kept(n)]
+            self._edges[n] = delaunay_edges(dequantize_positions(cm))
+        return self._edges[n]
+
+    def entries(self, quantizer: str, n: int) -> list[Entry]:
+        """The body layout for the n most useful nodes under `quantizer`, in wire order."""
+        nodes = self.nodes
+        wide_pos, wide_cls = nodes.wide(n)
+        entries: list[Entry] = [
+            ("pos", ("<i4" if wide_pos else "<i2", (n, 3))),
+            ("cls", ("<u2" if wide_cls else "|u1", (n,))),
+            ("conf", ("|u1", (n,))),
+        ]
+        if quantizer == "pca":
+            entries += layout(self.codebook.inner, n, self.codebook.k).items()
+            entries.append(("cb", self.codebook.fingerprint))
+        else:
+            entries += layout(quantizer, n, nodes.dim).items()
+        if n < nodes.count:
+            entries += [("idx", ("<u2", (n,))), ("n0", nodes.count)]
+        if self.send_edges:
+            entries.append(("edges", ("<u2", (len(self.edges(n)), 2))))
+        return entries
+
+    def size(self, quantizer: str, n: int) -> int:
+        """Exact packet length, by arithmetic (plus a triangulation when edges are sent)."""
+        return packet_size(self.entries(quantizer, n))
+
+    def plan(self, quantizer: str, n: int) -> _Plan:
+        entries = self.entries(quantizer, n)
+        edges = self.edges(n) if self.send_edges else None
+        return _Plan(quantizer, n, entries, packet_size(entries), edges)
+
+
+def _candidates(quantizer: str | None, codebook: Codebook | None, dim: int) -> list[str]:
+    """The quantizers encode() may use, most faithful first. A codebook given together with
+    a scalar quantizer is simply not used."""
+    if quantizer is not None and quantizer not in QUANTIZERS:
+        raise ValueError(f"unknown quantizer {quantizer!r}; choose from {QUANTIZERS}")
+    if quantizer not in (None, "pca"):
+        return [quantizer]
+    if codebook is None:
+        if quantizer == "pca":
+            raise ValueError("quantizer 'pca' needs a codebook")
+        return [q for q in FIDELITY_ORDER if q != "pca"]
+    if codebook.dim != dim:
+        raise ValueError(f"codebook {codebook.id} is for D={codebook.dim}, graph has D={dim}")
+    return list(FIDELITY_ORDER) if quantizer is None else ["pca"]
+
+
+def _choose(planner: _Planner, candidates: Sequence[str], budget: int | None) -> _Plan:
+    """The most faithful candidate that fits every node, else the most compact one with as
+    many of the most useful nodes as fit."""
+    everyone = planner.nodes.count
+    if budget is None:
+        return planner.plan(candidates[0], everyone)
+    sizes = [planner.size(q, everyone) for q in candidates]
+    for quantizer, size in zip(candidates, sizes):
+        if size <= budget:
+            return planner.plan(quantizer, everyone)
+    # Nothing fits everyone. Keeping more nodes beats finer features (matching needs the
+    # geometry of many objects more than precise descriptors), so take the smallest codes.
+    compact = candidates[int(np.argmin(sizes))]  # argmin: first, i.e. most faithful, on ties
+    empty = planner.size(compact, 0)
+    if empty > budget:
+        # (a tiny graph sent whole can be smaller than an empty packet that lists drops)
+        minimum = min(empty, *sizes)
+        raise ValueError(
+            f"budget of {budget} bytes is below the minimum packet size of {minimum} bytes"
+        )
+    # Search the kept count with `lo` fitting and `hi` not, so the result fits even if the
+    # size were not monotone in n (with edges it follows the triangulation). The size grows
+    # by a near-constant amount per node, so a linear guess usually settles it in two steps;
+    # bisection finishes the job otherwise.
+    lo, hi = 0, everyone
+    if everyone > 1:
+        per_node = (planner.size(compact, everyone - 1) - empty) / (everyone - 1)
+        guess = min(max(int((budget - empty) / max(per_node, 1.0)), 1), everyone - 1)
+        if planner.size(compact, guess) <= budget:
+            lo = guess
+            if guess + 1 < everyone and planner.size(compact, guess + 1) > budget:
+                hi = guess + 1
+        else:
+            hi = guess
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if planner.size(compact, mid) <= budget:
+            lo = mid
+        else:
+            hi = mid
+    return planner.plan(compact, lo)
+
+
+def _check_uint(name: str, value: int, bits: int) -> None:
+    if not (isinstance(value, int | np.integer) and 0 <= value < 2**bits):
+        raise ValueError(f"{name} must be an integer in [0, 2**{bits}), got {value!r}")
+
+
+def _write(
+    nodes: _Nodes,
+    plan: _Plan,
+    codebook: Codebook | None,
+    sender_id: int,
+    seq: int,
+    timestamp_ns: int,
+) -> bytes:
+    kept = nodes.kept(plan.num_kept)
+    features = nodes.features[kept]
+    if plan.quantizer == "pca":
+        arrays = quantize(codebook.inner, codebook.project(features))
+    else:
+        arrays = quantize(plan.quantizer, features)
+    arrays["pos"] = nodes.pos_cm[kept]
+    arrays["cls"] = nodes.class_ids[kept]
+    arrays["conf"] = nodes.conf_u8[kept]
+    flags = 0  # a plain int: IntFlag arithmetic costs microseconds per operation
+    if plan.num_kept < nodes.count:
+        flags |= DROPPED
+        arrays["idx"] = kept
+    if plan.edges is not None:
+        flags |= EDGES
+        arrays["edges"] = plan.edges
+    body: dict[str, object] = {}
+    for key, value in plan.entries:
+        if isinstance(value, int):
+            body[key] = value
+        else:
+            dtype, shape = value
+            body[key] = pack_array(arrays[key].astype(dtype, copy=False).reshape(shape))
+    body_bytes = msgpack.packb(body, use_bin_type=True)
+    header = HEADER.pack(
+        MAGIC,
+        VERSION,
+        flags,
+        int(sender_id),
+        int(seq),
+        int(timestamp_ns),
+        QUANTIZER_IDS[plan.quantizer],
+        codebook.id if plan.quantizer == "pca" else 0,
+        plan.num_kept,
+        nodes.dim,
+        len(body_bytes),
+    )
+    packet = header + body_bytes
+    packet += CRC.pack(zlib.crc32(packet))
+    if len(packet) != plan.size:
+        # The budget guarantee rests on this arithmetic; never ship a packet that breaks it.
+        raise RuntimeError(f"codec bug: predicted {plan.size} bytes, wrote {len(packet)}")
+    return packet
+
+
+def encode(
+    graph: ObservationGraph,
+    budget: int | None = None,
+    sender_id: int = 0,
+    seq: int = 0,
+    timestamp_ns: int = 0,
+    quantizer: str | None = None,
+    codebook: Codebook | None = None,
+    send_edges: bool = False,
+) -> bytes:
+    """One packet for `graph`, at most `budget` bytes long (no limit when budget is None).
+
+    quantizer=None picks the most faithful of FIDELITY_ORDER that fits every node ("pca" is
+    a candidate only when `codebook` is given); when none does, nodes are dropped (lowest
+    confidence, then farthest, then highest index first) under the most compact one. A fixed
+    quantizer drops nodes the same way. send_edges=True adds the Delaunay edges of the sent
+    positions (flag EDGES). Raises ValueError for invalid input or a budget below the
+    smallest possible packet. Same input, same bytes.
+    """
+    _check_uint("sender_id", sender_id, 32)
+    _check_uint("seq", seq, 32)
+    _check_uint("timestamp_ns", timestamp_ns, 64)
+    if budget is not None and not isinstance(budget, int | np.integer):
+        raise ValueError(f"budget must be an integer or None, got {budget!r}")
+    nodes = _Nodes(graph)
+    candidates = _candidates(quantizer, codebook, nodes.dim)
+    plan = _choose(_Planner(nodes, codebook, send_edges), candidates, budget)
+    return _write(nodes, plan, codebook, sender_id, seq, timestamp_ns)
+
+
+def encoded_size(
+    graph: ObservationGraph,
+    quantizer: str,
+    codebook: Codebook | None = None,
+    send_edges: bool = False,
+) -> int:
+    """Exact length of encode(graph, quantizer=quantizer, ...) with no budget, by arithmetic."""
+    nodes = _Nodes(graph)
+    (quantizer,) = _candidates(quantizer, codebook, nodes.dim)
+    return _Planner(nodes, codebook, send_edges).size(quantizer, nodes.count)

@@ -1,0 +1,114 @@
+"""The fixed header, the flags and exact msgpack size arithmetic (docs/wire-format.md).
+
+A packet is HEADER (34 bytes) + msgpack body (body_length bytes) + CRC32 (4 bytes, LE) of
+everything before it. Sizes are computed arithmetically from the body layout, so the encoder
+can fit a byte budget without encoding in a loop; tests check the arithmetic against
+msgpack's real output.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import math
+import struct
+from collections.abc import Sequence
+
+import numpy as np
+
+from codec.quantizers import Spec
+
+MAGIC = b"NOPG"
+VERSION = 1
+
+# magic, version, flags, sender_id, seq, timestamp_ns, quantizer, codebook, nodes, dim, body_len
+HEADER = struct.Struct("<4sBHIIQBHHHI")
+HEADER_SIZE = HEADER.size  # 34
+CRC_SIZE = 4
+CRC = struct.Struct("<I")
+MAX_NODES_WIRE = 0xFFFF  # node count and node indices travel as uint16
+
+
+class Flag(enum.IntFlag):
+    """Header flags bitfield (uint16). Every other bit is reserved and must be zero."""
+
+    EDGES = 0x0001  # body has "edges": the Delaunay edges as uint16 pairs
+    DROPPED = 0x0002  # nodes were dropped to fit the budget: body has "idx" and "n0"
+
+
+KNOWN_FLAGS = int(Flag.EDGES | Flag.DROPPED)
+
+# Body entries, in the order the encoder writes them. A value is either an array Spec or int.
+BODY_KEYS = ("pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges")
+Entry = tuple[str, "Spec | int"]
+
+
+def _uint_size(v: int) -> int:
+    """msgpack's smallest encoding of a non-negative int."""
+    if v < 0x80:
+        return 1
+    if v < 0x100:
+        return 2
+    if v < 0x10000:
+        return 3
+    if v < 0x100000000:
+        return 5
+    return 9
+
+
+def _str_size(s: str) -> int:
+    n = len(s)  # every string in a body is ASCII
+    if n < 32:
+        return 1 + n
+    return (2 if n < 0x100 else 3 if n < 0x10000 else 5) + n
+
+
+def _bin_size(n: int) -> int:
+    return (2 if n < 0x100 else 3 if n < 0x10000 else 5) + n
+
+
+def _container_header_size(n: int) -> int:
+    """Header of a msgpack array or map with n items (fix form up to 15)."""
+    return 1 if n < 16 else 3 if n < 0x10000 else 5
+
+
+ITEMSIZE = {"|u1": 1, "|i1": 1, "<u2": 2, "<i2": 2, "<f2": 2, "<i4": 4, "<f4": 4}
+# {"dtype": ..., "shape": ..., "data": ...}: fixmap header plus its three keys
+_ARRAY_FIXED = (
+    _container_header_size(3) + _str_size("dtype") + _str_size("shape") + _str_size("data")
+)
+
+
+@functools.lru_cache(maxsize=4096)  # budget searches ask for the same few specs repeatedly
+def array_size(spec: Spec) -> int:
+    """Packed size of {"dtype": d, "shape": [...], "data": bin}."""
+    dtype, shape = spec
+    nbytes = ITEMSIZE[dtype] * math.prod(shape)
+    return (
+        _ARRAY_FIXED
+        + _str_size(dtype)
+        + _container_header_size(len(shape))
+        + sum(_uint_size(s) for s in shape)
+        + _bin_size(nbytes)
+    )
+
+
+_KEY_SIZE = {key: _str_size(key) for key in BODY_KEYS}
+
+
+def body_size(entries: Sequence[Entry]) -> int:
+    """Packed size of the body map made of `entries`."""
+    size = _container_header_size(len(entries))
+    for key, value in entries:
+        size += _KEY_SIZE[key] + (_uint_size(value) if type(value) is int else array_size(value))
+    return size
+
+
+def packet_size(entries: Sequence[Entry]) -> int:
+    """Total packet bytes for a body made of `entries`."""
+    return HEADER_SIZE + body_size(entries) + CRC_SIZE
+
+
+def pack_array(array: np.ndarray) -> dict[str, object]:
+    """One array as the body carries it: dtype string, shape, raw C-order bytes."""
+    return {"dtype": array.dtype.str, "shape": list(array.shape), "data": array.tobytes()}

@@ -1,0 +1,390 @@
+"""Round trips, budgets, node dropping, codebooks and determinism of the codec."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from codec import (
+    CODEBOOKS,
+    FIDELITY_ORDER,
+    QUANTIZERS,
+    Codebook,
+    DecodeError,
+    Flag,
+    decode,
+    encode,
+    encoded_size,
+    fit_pca_codebook,
+    register_codebook,
+)
+from codec.encoder import _Nodes, _Planner
+from nope.graph import ObservationGraph, delaunay_edges
+
+POSITION_TOLERANCE = 0.005 + 1e-4  # half a centimetre, plus float32 rounding of ~100 m values
+CONFIDENCE_TOLERANCE = 1 / 510 + 1e-7
+# Worst 1 - cos(original, decoded) allowed per quantizer on random unit features, D = 384
+# (measured maxima on 30 x 384: float16 1e-7, int8 4e-5, int4 0.014, sign 0.23).
+COSINE_ERROR = {"float32": 0.0, "float16": 1e-6, "int8": 2e-4, "int4": 0.03, "sign": 0.26}
+
+
+def unit_rows(x: np.ndarray) -> np.ndarray:
+    return (x / np.linalg.norm(x, axis=1, keepdims=True)).astype(np.float32)
+
+
+def random_graph(rng: np.random.Generator, n: int = 30, d: int = 384, spread: float = 80.0):
+    """Detections scattered in a square of +-spread metres with random unit features."""
+    positions = np.column_stack([rng.uniform(-spread, spread, (n, 2)), rng.uniform(-1.0, 3.0, n)])
+    return ObservationGraph(
+        positions,
+        unit_rows(rng.normal(size=(n, d))),
+        rng.integers(0, 20, n),
+        rng.uniform(0.0, 1.0, n),
+    )
+
+
+def structured_features(rng: np.random.Generator, d: int = 384, rank: int = 16):
+    """Unit features living near a rank-`rank` subspace, as learned embeddings tend to."""
+    mixing = rng.normal(size=(rank, d))
+    return lambda count: unit_rows(
+        rng.normal(size=(count, rank)) @ mixing + 0.05 * rng.normal(size=(count, d))
+    )
+
+
+def cosine_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return 1.0 - (a * b).sum(axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+
+
+def assert_nodes_match(original: ObservationGraph, decoded: ObservationGraph, index) -> None:
+    np.testing.assert_allclose(
+        decoded.positions, original.positions[index], atol=POSITION_TOLERANCE, rtol=0
+    )
+    np.testing.assert_array_equal(decoded.class_ids, original.class_ids[index])
+    np.testing.assert_allclose(
+        decoded.confidences, original.confidences[index], atol=CONFIDENCE_TOLERANCE, rtol=0
+    )
+
+
+# --- round trips ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("quantizer", ["float32", "float16", "int8", "int4", "sign"])
+def test_round_trip_per_quantizer(quantizer: str) -> None:
+    rng = np.random.default_rng(1)
+    graph = random_graph(rng)
+    packet = decode(encode(graph, quantizer=quantizer, sender_id=9, seq=4, timestamp_ns=77))
+    assert (packet.quantizer, packet.sender_id, packet.seq, packet.timestamp_ns) == (
+        quantizer,
+        9,
+        4,
+        77,
+    )
+    assert not packet.dropped and packet.original_num_nodes == 30
+    np.testing.assert_array_equal(packet.node_index, np.arange(30))
+    assert_nodes_match(graph, packet.graph, slice(None))
+    features = packet.graph.features
+    assert features.dtype == np.float32 and features.shape == (30, 384)
+    if quantizer == "float32":
+        np.testing.assert_array_equal(features, graph.features)  # bit-exact, not renormalized
+    else:
+        np.testing.assert_allclose(np.linalg.norm(features, axis=1), 1.0, atol=1e-5)
+        assert cosine_error(graph.features, features).max() <= COSINE_ERROR[quantizer]
+
+
+def test_sign_dequantizes_to_scaled_signs() -> None:
+    graph = random_graph(np.random.default_rng(2), n=5, d=37)  # D not a multiple of 8
+    features = decode(encode(graph, quantizer="sign")).graph.features
+    expected = np.where(graph.features >= 0, 1.0, -1.0) / np.sqrt(37)
+    np.testing.assert_allclose(features, expected, rtol=1e-6)
+
+
+@pytest.mark.parametrize("d", [1, 2, 7, 8, 9, 383])
+def test_odd_and_tiny_dimensions(d: int) -> None:
+    graph = random_graph(np.random.default_rng(d), n=6, d=d)
+    for quantizer in ("float16", "int8", "int4", "sign"):
+        features = decode(encode(graph, quantizer=quantizer)).graph.features
+        assert features.shape == (6, d)
+        assert np.isfinite(features).all()
+    int4 = decode(encode(graph, quantizer="int4")).graph.features
+    assert cosine_error(graph.features, int4).max() < 0.1
+
+
+def test_zero_feature_rows_stay_zero() -> None:
+    graph = random_graph(np.random.default_rng(3), n=4, d=16)
+    graph.features[1] = 0.0
+    for quantizer in ("float16", "int8", "int4"):
+        features = decode(encode(graph, quantizer=quantizer)).graph.features
+        np.testing.assert_array_equal(features[1], 0.0)
+
+
+@pytest.mark.parametrize("quantizer", QUANTIZERS)
+def test_empty_graph_round_trips(quantizer: str) -> None:
+    codebook = Codebook(2, np.zeros(9), np.eye(9)[:3], "int4")
+    data = encode(ObservationGraph.empty(9), quantizer=quantizer, codebook=codebook)
+    packet = decode(data, codebooks={2: codebook})
+    assert packet.graph.num_nodes == 0 and packet.graph.feature_dim == 9
+    assert packet.original_num_nodes == 0 and not packet.dropped
+    assert packet.graph.edges.shape == (0, 2) and packet.quantizer == quantizer
+
+
+def test_positions_beyond_int16_use_int32_and_stay_exact() -> None:
+    graph = random_graph(np.random.default_rng(4), n=8)
+    graph.positions[3] = [1500.004, -90000.0, 2.0]
+    decoded = decode(encode(graph, quantizer="int8")).graph
+    assert_nodes_match(graph, decoded, slice(None))
+    assert (
+        encoded_size(graph, "int8")
+        == encoded_size(random_graph(np.random.default_rng(4), 8), "int8") + 48
+    )
+
+
+def test_invalid_input_is_refused_at_encode() -> None:
+    rng = np.random.default_rng(5)
+    for mutate, message in [
+        (lambda g: g.positions.__setitem__((0, 0), np.nan), "positions"),
+        (lambda g: g.positions.__setitem__((0, 0), 3e7), "positions"),
+        (lambda g: g.features.__setitem__((0, 0), np.inf), "features"),
+        (lambda g: g.class_ids.__setitem__(0, -1), "class ids"),
+        (lambda g: g.class_ids.__setitem__(0, 70000), "class ids"),
+        (lambda g: g.confidences.__setitem__(0, np.nan), "confidences"),
+    ]:
+        graph = random_graph(rng, n=5, d=8)
+        mutate(graph)
+        with pytest.raises(ValueError, match=message):
+            encode(graph)
+    graph = random_graph(rng, n=5, d=8)
+    with pytest.raises(ValueError, match="unknown quantizer"):
+        encode(graph, quantizer="int3")
+    with pytest.raises(ValueError, match="needs a codebook"):
+        encode(graph, quantizer="pca")
+    with pytest.raises(ValueError, match="sender_id"):
+        encode(graph, sender_id=2**32)
+
+
+def test_wide_class_ids_and_clipped_confidences() -> None:
+    graph = random_graph(np.random.default_rng(6), n=5, d=8)
+    graph.class_ids[:] = [0, 255, 256, 65535, 7]
+    graph.confidences[:] = [-0.5, 0.0, 0.5, 1.0, 1.5]
+    decoded = decode(encode(graph)).graph
+    np.testing.assert_array_equal(decoded.class_ids, [0, 255, 256, 65535, 7])
+    np.testing.assert_allclose(decoded.confidences, [0, 0, 128 / 255, 1, 1], atol=1e-7)
+
+
+# --- edges ---------------------------------------------------------------------------------
+
+
+def test_receiver_edges_are_delaunay_of_decoded_positions() -> None:
+    rng = np.random.default_rng(7)
+    graph = random_graph(rng, n=40)
+    decoded = decode(encode(graph, quantizer="int8")).graph
+    np.testing.assert_array_equal(decoded.edges, delaunay_edges(decoded.positions))
+    with_edges = decode(encode(graph, quantizer="int8", send_edges=True))
+    assert with_edges.flags & Flag.EDGES
+    np.testing.assert_array_equal(with_edges.graph.edges, decoded.edges)
+
+
+def test_edges_flag_with_dropping_fits_and_matches() -> None:
+    graph = random_graph(np.random.default_rng(8), n=50)
+    data = encode(graph, budget=2500, send_edges=True)
+    packet = decode(data)
+    assert len(data) <= 2500 and packet.dropped and packet.flags & Flag.EDGES
+    np.testing.assert_array_equal(packet.graph.edges, delaunay_edges(packet.graph.positions))
+
+
+# --- budgets and dropping ------------------------------------------------------------------
+
+
+@settings(
+    max_examples=200,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(
+    n=st.integers(0, 70),
+    d=st.sampled_from([1, 8, 33, 384]),
+    seed=st.integers(0, 2**32 - 1),
+    fraction=st.floats(0.0, 1.2),
+    quantizer=st.sampled_from([None, None, "int8", "sign"]),
+)
+def test_budget_is_never_exceeded(n, d, seed, fraction, quantizer) -> None:
+    rng = np.random.default_rng(seed)
+    graph = random_graph(rng, n=n, d=d, spread=rng.choice([5.0, 80.0, 500.0]))
+    budget = int(fraction * encoded_size(graph, "float32"))
+    try:
+        data = encode(graph, budget=budget, quantizer=quantizer)
+    except ValueError as error:
+        minimum = int(str(error).split("minimum packet size of ")[1].split()[0])
+        assert budget < minimum
+        assert len(encode(graph, budget=minimum, quantizer=quantizer)) == minimum
+        return
+    assert len(data) <= budget
+    packet = decode(data)
+    assert packet.dropped == (packet.graph.num_nodes < n) == bool(packet.flags & Flag.DROPPED)
+    assert packet.original_num_nodes == n
+    assert_nodes_match(graph, packet.graph, packet.node_index)
+    order = [q for q in FIDELITY_ORDER if q != "pca"] if quantizer is None else [quantizer]
+    planner = _Planner(_Nodes(graph), None, False)
+    if not packet.dropped:  # the most faithful quantizer that fits everyone
+        for better in order[: order.index(packet.quantizer)]:
+            assert planner.size(better, n) > budget
+    else:  # the most compact quantizer, and one more node would not fit
+        assert packet.quantizer == min(order, key=lambda q: planner.size(q, n))
+        assert planner.size(packet.quantizer, packet.graph.num_nodes + 1) > budget
+
+
+def test_drop_order_confidence_then_distance_then_index() -> None:
+    rng = np.random.default_rng(9)
+    graph = random_graph(rng, n=8, d=384)  # wide enough that a node outweighs the drop list
+    graph.confidences[:] = [0.9, 0.2, 0.9, 0.5, 0.9, 0.2, 0.1, 0.9]
+    graph.positions[:, :] = 0.0
+    graph.positions[:, 0] = [10, 20, 5, 30, 10, 1, 2, 10]  # node 0, 4, 7 tie on everything
+    expected_priority = [2, 0, 4, 7, 3, 5, 1, 6]
+    planner = _Planner(_Nodes(graph), None, False)
+    for keep in range(9):
+        budget = planner.size("sign", keep)
+        packet = decode(encode(graph, budget=budget))
+        np.testing.assert_array_equal(packet.node_index, sorted(expected_priority[:keep]))
+        assert packet.dropped == (keep < 8)
+
+
+def test_auto_quantizer_degrades_in_fidelity_order() -> None:
+    graph = random_graph(np.random.default_rng(10))
+    sizes = {q: encoded_size(graph, q) for q in QUANTIZERS if q != "pca"}
+    assert sizes["float32"] > sizes["float16"] > sizes["int8"] > sizes["int4"] > sizes["sign"]
+    for quantizer, size in sizes.items():
+        packet = decode(encode(graph, budget=size))
+        assert packet.quantizer == quantizer and not packet.dropped
+        smaller = decode(encode(graph, budget=size - 1))
+        assert smaller.quantizer != quantizer or (quantizer == "sign" and smaller.dropped)
+    assert decode(encode(graph)).quantizer == "float32"  # no budget: most faithful
+
+
+def test_budget_below_minimum_raises_with_the_minimum() -> None:
+    graph = random_graph(np.random.default_rng(11))
+    with pytest.raises(ValueError, match=r"minimum packet size of \d+ bytes"):
+        encode(graph, budget=50)
+
+
+# --- codebooks -----------------------------------------------------------------------------
+
+
+def test_pca_codebook_round_trip_save_load_and_registry(tmp_path) -> None:
+    rng = np.random.default_rng(12)
+    draw = structured_features(rng, d=96)
+    codebook = fit_pca_codebook(draw(600), k=32, codebook_id=41, inner="int8")
+    assert codebook.basis.shape == (32, 96)
+    np.testing.assert_allclose(codebook.basis @ codebook.basis.T, np.eye(32), atol=1e-5)
+    path = tmp_path / "cb.npz"
+    codebook.save(path)
+    loaded = Codebook.load(path)
+    assert (loaded.id, loaded.inner, loaded.fingerprint) == (41, "int8", codebook.fingerprint)
+    graph = random_graph(rng, d=96)
+    graph.features[:] = draw(30)
+    data = encode(graph, quantizer="pca", codebook=codebook)
+    assert len(data) < encoded_size(graph, "int4")
+    packet = decode(data, codebooks={41: loaded})
+    assert packet.quantizer == "pca" and packet.codebook_id == 41
+    assert cosine_error(graph.features, packet.graph.features).max() < 0.01
+    np.testing.assert_allclose(np.linalg.norm(packet.graph.features, axis=1), 1.0, atol=1e-5)
+    assert_nodes_match(graph, packet.graph, slice(None))
+    # the default registry
+    with pytest.raises(DecodeError, match="unknown codebook 41"):
+        decode(data)
+    register_codebook(loaded)
+    try:
+        assert decode(data).codebook_id == 41
+        other = fit_pca_codebook(draw(300), k=32, codebook_id=41)
+        with pytest.raises(ValueError, match="already registered"):
+            register_codebook(other)
+        with pytest.raises(DecodeError, match="fingerprint mismatch"):
+            decode(data, codebooks={41: other})
+    finally:
+        CODEBOOKS.pop(41)
+
+
+@pytest.mark.parametrize("inner", ["float32", "float16", "int8", "int4"])
+def test_pca_inner_quantizers(inner: str) -> None:
+    rng = np.random.default_rng(13)
+    draw = structured_features(rng, d=64)
+    codebook = fit_pca_codebook(draw(400), k=24, codebook_id=7, inner=inner)
+    graph = random_graph(rng, n=20, d=64)
+    graph.features[:] = draw(20)
+    data = encode(graph, quantizer="pca", codebook=codebook)
+    assert len(data) == encoded_size(graph, "pca", codebook=codebook)
+    features = decode(data, codebooks={7: codebook}).graph.features
+    assert cosine_error(graph.features, features).max() < (0.05 if inner == "int4" else 0.01)
+
+
+def test_auto_quantizer_uses_codebook_after_int4() -> None:
+    rng = np.random.default_rng(14)
+    draw = structured_features(rng, d=64)
+    codebook = fit_pca_codebook(draw(300), k=8, codebook_id=3)
+    graph = random_graph(rng, d=64)
+    budget = encoded_size(graph, "int4") - 1
+    packet = decode(encode(graph, budget=budget, codebook=codebook), codebooks={3: codebook})
+    assert packet.quantizer == "pca" and not packet.dropped
+    assert decode(encode(graph, budget=budget)).quantizer == "sign"  # no codebook given
+    budget = encoded_size(graph, "int4")
+    assert decode(encode(graph, budget=budget, codebook=codebook)).quantizer == "int4"
+
+
+def test_codebook_validation(tmp_path) -> None:
+    with pytest.raises(ValueError):
+        Codebook(70000, np.zeros(4), np.eye(4))
+    with pytest.raises(ValueError):
+        Codebook(1, np.zeros(4), np.eye(4), inner="sign")
+    with pytest.raises(ValueError):
+        fit_pca_codebook(np.zeros((3, 8)), k=5, codebook_id=1)
+    graph = random_graph(np.random.default_rng(15), n=3, d=8)
+    with pytest.raises(ValueError, match="D=4"):
+        encode(graph, codebook=Codebook(1, np.zeros(4), np.eye(4)))
+    np.savez(tmp_path / "bad.npz", id=np.uint16(1), mean=np.zeros(4))
+    with pytest.raises(ValueError, match="lacks"):
+        Codebook.load(tmp_path / "bad.npz")
+
+
+# --- determinism and limits ----------------------------------------------------------------
+
+
+def test_same_input_same_bytes() -> None:
+    graph = random_graph(np.random.default_rng(16), n=40)
+    copy = ObservationGraph(
+        graph.positions.copy(),
+        graph.features.copy(),
+        graph.class_ids.copy(),
+        graph.confidences.copy(),
+    )
+    for budget in (None, 20000, 3000, 900):
+        assert encode(graph, budget=budget, seq=3) == encode(copy, budget=budget, seq=3)
+    rng = np.random.default_rng(17)
+    codebook_a = fit_pca_codebook(unit_rows(rng.normal(size=(300, 64))), 16, 5)
+    rng = np.random.default_rng(17)
+    codebook_b = fit_pca_codebook(unit_rows(rng.normal(size=(300, 64))), 16, 5)
+    assert codebook_a.fingerprint == codebook_b.fingerprint
+
+
+def test_header_fields_extremes_round_trip() -> None:
+    graph = random_graph(np.random.default_rng(18), n=3, d=8)
+    packet = decode(encode(graph, sender_id=2**32 - 1, seq=2**32 - 1, timestamp_ns=2**64 - 1))
+    assert (packet.sender_id, packet.seq, packet.timestamp_ns) == (2**32 - 1, 2**32 - 1, 2**64 - 1)
+
+
+def test_decoder_limits() -> None:
+    data = encode(random_graph(np.random.default_rng(19), n=30, d=384))
+    with pytest.raises(DecodeError, match="max_nodes"):
+        decode(data, max_nodes=29)
+    with pytest.raises(DecodeError, match="max_dim"):
+        decode(data, max_dim=383)
+    assert decode(data, max_nodes=30, max_dim=384).graph.num_nodes == 30
+
+
+def test_decoded_arrays_are_writable_and_independent() -> None:
+    data = encode(random_graph(np.random.default_rng(20), n=4, d=8), quantizer="float32")
+    graph = decode(data).graph
+    graph.features[0, 0] = 5.0
+    graph.positions[0, 0] = 5.0
+    assert decode(data).graph.features[0, 0] != 5.0
