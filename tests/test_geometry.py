@@ -1,0 +1,202 @@
+"""Geometric pose: Kabsch, RANSAC, pose errors and the combination rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from nope.geometry import (
+    RansacResult,
+    chordal_error,
+    combine,
+    kabsch,
+    kabsch_yaw,
+    ransac_pose,
+    rotation_error_deg,
+    transform,
+    translation_error,
+)
+from nope.pose import quaternion_from_yaw, quaternion_to_matrix
+
+
+def wxyz(rotation: Rotation) -> np.ndarray:
+    return rotation.as_quat()[[3, 0, 1, 2]]  # scipy stores (x, y, z, w)
+
+
+def random_pose(
+    rng: np.random.Generator, planar: bool = False, tilt_deg: float = 0.0
+) -> np.ndarray:
+    """A mate pose in the ego frame; planar: yaw plus an optional pitch of tilt_deg (a slope)."""
+    if planar:
+        yaw = rng.uniform(-np.pi, np.pi)
+        q = wxyz(Rotation.from_euler("zy", [yaw, np.radians(tilt_deg)]))
+        t = np.r_[rng.uniform(-20, 20, 2), rng.uniform(-0.2, 0.2)]
+    else:
+        q = wxyz(Rotation.random(random_state=int(rng.integers(1 << 31))))
+        t = rng.uniform(-20, 20, 3)
+    return np.r_[t, q]
+
+
+def road_scene(rng: np.random.Generator, k: int) -> np.ndarray:
+    """Object positions in the ego frame: ahead of the car, near the ground."""
+    return np.c_[rng.uniform(3, 50, k), rng.uniform(-15, 15, k), rng.normal(0.5, 0.3, k)]
+
+
+def mate_view(pose: np.ndarray, ego_points: np.ndarray) -> np.ndarray:
+    """The same points in the mate frame: R^T (p - t)."""
+    return (ego_points - pose[:3]) @ quaternion_to_matrix(pose[3:7])
+
+
+def test_kabsch_recovers_a_known_pose_exactly():
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        pose = random_pose(rng)
+        ego = rng.normal(size=(6, 3)) * 10
+        r, t = kabsch(mate_view(pose, ego), ego)
+        np.testing.assert_allclose(r, quaternion_to_matrix(pose[3:7]), atol=1e-9)
+        np.testing.assert_allclose(t, pose[:3], atol=1e-9)
+
+
+def test_kabsch_is_batched_weighted_and_never_reflects():
+    rng = np.random.default_rng(1)
+    pose = random_pose(rng)
+    ego = rng.normal(size=(8, 3)) * 10
+    mate = mate_view(pose, ego)
+    corrupted = ego.copy()
+    corrupted[0] += 30.0  # an outlier with zero weight must not matter
+    w = np.r_[0.0, np.ones(7)]
+    r, t = kabsch(mate, corrupted, w)
+    np.testing.assert_allclose(t, pose[:3], atol=1e-9)
+    # A mirrored target: the best proper rotation, det +1, not the reflection.
+    r, _ = kabsch(mate, ego * np.array([1, 1, -1]))
+    assert np.isclose(np.linalg.det(r), 1.0)
+    src, dst = rng.normal(size=(5, 4, 3)), rng.normal(size=(5, 4, 3))
+    rs, ts = kabsch(src, dst)
+    assert rs.shape == (5, 3, 3) and ts.shape == (5, 3)
+    np.testing.assert_allclose(np.linalg.det(rs), 1.0)
+    np.testing.assert_allclose(rs[2], kabsch(src[2], dst[2])[0], atol=1e-12)
+
+
+def test_yaw_solver_recovers_planar_pose_from_two_points():
+    rng = np.random.default_rng(2)
+    pose = random_pose(rng, planar=True)
+    ego = road_scene(rng, 2)
+    r, t = kabsch_yaw(mate_view(pose, ego), ego)
+    np.testing.assert_allclose(r, quaternion_to_matrix(pose[3:7]), atol=1e-9)
+    np.testing.assert_allclose(t, pose[:3], atol=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["yaw2", "rigid3"])
+def test_ransac_exact_without_noise(solver):
+    rng = np.random.default_rng(3)
+    pose = random_pose(rng, planar=True)
+    ego = road_scene(rng, 8)
+    est = ransac_pose(mate_view(pose, ego), ego, minimal_solver=solver)
+    assert est.success and est.num_inliers == 8 and est.inliers.all()
+    assert translation_error(est.pose, pose) < 1e-6
+    assert rotation_error_deg(est.pose, pose) < 1e-4
+
+
+@pytest.mark.parametrize("solver", ["yaw2", "rigid3"])
+@pytest.mark.parametrize("seed", range(5))
+def test_ransac_with_30_percent_outliers_and_range_noise(solver, seed):
+    rng = np.random.default_rng(10 + seed)
+    # A gentle slope so the true pose has some pitch, which a yaw-only fit would miss.
+    pose = random_pose(rng, planar=True, tilt_deg=rng.uniform(-3, 3))
+    k, outliers = 20, 6
+    ego = road_scene(rng, k)
+    mate = mate_view(pose, ego)
+    # Depth noise of ~2% of range on both sides, along each sensor's viewing ray.
+    ego_noisy = ego * (1 + rng.normal(0, 0.02, (k, 1)))
+    mate_noisy = mate * (1 + rng.normal(0, 0.02, (k, 1)))
+    bad = rng.choice(k, outliers, replace=False)
+    mate_noisy[bad] = mate_view(pose, road_scene(rng, outliers))  # wrong matches
+    scores = rng.uniform(0.65, 1.0, k)
+    est = ransac_pose(mate_noisy, ego_noisy, scores, minimal_solver=solver)
+    assert est.success
+    truth = np.ones(k, bool)
+    truth[bad] = False
+    assert (est.inliers & ~truth).sum() <= 1  # at most one outlier slips under the threshold
+    assert (est.inliers & truth).sum() >= k - outliers - 2
+    assert translation_error(est.pose, pose) < 1.0
+    assert rotation_error_deg(est.pose, pose) < 2.0
+    again = ransac_pose(mate_noisy, ego_noisy, scores, minimal_solver=solver)
+    np.testing.assert_array_equal(again.pose, est.pose)  # deterministic
+
+
+@pytest.mark.parametrize("solver", ["yaw2", "rigid3"])
+def test_ransac_with_many_matches_is_deterministic_and_uses_the_scores(solver):
+    rng = np.random.default_rng(4)
+    pose = random_pose(rng, planar=True)
+    ego = road_scene(rng, 60)  # hypotheses come from a pool of 20; rigid3 samples C(20, 3) sets
+    mate = mate_view(pose, ego)
+    mate[:20] = rng.normal(size=(20, 3)) * 20  # a third are wrong matches, equal scores
+    a = ransac_pose(mate, ego, minimal_solver=solver, seed=7)
+    b = ransac_pose(mate, ego, minimal_solver=solver, seed=7)
+    np.testing.assert_array_equal(a.pose, b.pose)
+    assert a.success and translation_error(a.pose, pose) < 1e-6 and a.inliers[20:].all()
+    # 45 wrong matches out of 60, but scored lower than the right ones: still solved.
+    mate[:45] = rng.normal(size=(45, 3)) * 20
+    scores = np.r_[np.full(45, 0.66), np.full(15, 0.95)]
+    est = ransac_pose(mate, ego, scores, minimal_solver=solver)
+    assert est.success and est.inliers[45:].all()
+    assert translation_error(est.pose, pose) < 0.2  # a few wrong matches land within threshold
+
+
+def test_ransac_fails_cleanly_on_too_few_or_inconsistent_matches():
+    rng = np.random.default_rng(5)
+    for k in (0, 1, 2):
+        pts = road_scene(rng, k)
+        est = ransac_pose(pts, pts)
+        assert not est.success and est.inliers.shape == (k,)
+        assert np.all(np.isfinite(est.pose))
+    # Three matches whose pairwise distances disagree cannot come from one rigid motion.
+    ego = np.array([[10.0, 0, 0], [20, 0, 0], [10, 10, 0]])
+    mate = np.array([[10.0, 0, 0], [40, 0, 0], [10, 30, 0]])
+    assert not ransac_pose(mate, ego).success
+
+
+def test_collinear_inliers_fall_back_to_the_yaw_fit():
+    rng = np.random.default_rng(6)
+    pose = random_pose(rng, planar=True)
+    ego = np.c_[np.linspace(5, 40, 6), np.zeros(6), np.zeros(6)]  # a row of parked cars
+    est = ransac_pose(mate_view(pose, ego), ego)
+    assert est.success and rotation_error_deg(est.pose, pose) < 1e-4
+
+
+def test_pose_errors_known_values():
+    identity = np.array([0.0, 0, 0, 1, 0, 0, 0])
+    yawed = np.r_[3.0, 4.0, 0.0, quaternion_from_yaw(np.pi / 2)]
+    assert np.isclose(translation_error(yawed, identity), 5.0)
+    assert np.isclose(rotation_error_deg(yawed, identity), 90.0)
+    flipped = np.r_[yawed[:3], -yawed[3:]]
+    assert np.isclose(rotation_error_deg(flipped, identity), 90.0)  # sign invariant
+    assert np.isclose(chordal_error(identity[3:], -identity[3:]), 0.0)
+    assert np.isclose(chordal_error(np.array([1.0, 0, 0, 0]), np.array([0.0, 1, 0, 0])), 8.0)
+    rng = np.random.default_rng(7)
+    a, b = random_pose(rng)[3:], random_pose(rng)[3:]
+    frob = ((quaternion_to_matrix(a) - quaternion_to_matrix(b)) ** 2).sum()
+    assert np.isclose(chordal_error(a, b), frob)  # the squared chordal distance of R
+    batch = np.stack([yawed, identity])
+    np.testing.assert_allclose(rotation_error_deg(batch, identity), [90.0, 0.0], atol=1e-6)
+
+
+def test_transform_matches_the_pose_convention():
+    rng = np.random.default_rng(8)
+    pose = random_pose(rng)
+    ego = rng.normal(size=(4, 3))
+    np.testing.assert_allclose(transform(pose, mate_view(pose, ego)), ego, atol=1e-9)
+
+
+def test_combine_prefers_geometry_with_three_inliers():
+    learned = np.array([1.0, 2.0, 3.0, 2.0, 0.0, 0.0, 0.0])  # unnormalized on purpose
+    geo = RansacResult(np.r_[5.0, 0, 0, 1, 0, 0, 0], np.ones(3, bool), True, 3)
+    pose, source = combine(geo, learned)
+    assert source == "geometric" and pose[0] == 5.0
+    weak = RansacResult(np.r_[5.0, 0, 0, 1, 0, 0, 0], np.r_[True, True, False], False, 2)
+    pose, source = combine(weak, learned)
+    assert source == "learned"
+    np.testing.assert_allclose(pose, [1, 2, 3, 1, 0, 0, 0])
+    assert combine(None, learned)[1] == "learned"
+    assert combine(geo, learned, min_inliers=4)[1] == "learned"
