@@ -165,7 +165,7 @@ def train(
     start_epoch = 0
     if out.exists():
         state = load_checkpoint(out)
-        if state["train_config"] != asdict(config):
+        if _identity(state["train_config"]) != _identity(asdict(config)):
             raise ValueError(
                 f"{out} was trained with another configuration; choose a new "
                 "--out or the same settings to resume"
@@ -201,11 +201,14 @@ def train(
             losses = criterion(model(data), data)
             optimizer.zero_grad()
             losses["total"].backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+            # clipped apart: the pose loss is in square metres and would otherwise
+            # shrink the matching network's gradients through a shared norm
+            for group in parameter_groups(model):
+                torch.nn.utils.clip_grad_norm_(group, 5.0)
             optimizer.step()
             schedule.step()
             for key in sums:
-                sums[key] += float(losses.get(key, torch.tensor(0.0)))
+                sums[key] += float(losses[key].detach()) if key in losses else 0.0
             bar.set_postfix(loss=f"{float(losses['total']):.3f}")
         val = (
             quick_validation(model, val_pairs)
@@ -244,6 +247,24 @@ def train(
             log(f"time limit reached after epoch {epoch + 1}")
             break
     return state or load_checkpoint(out)
+
+
+# settings that may change between a run and its resumption (more epochs, another machine)
+RESUMABLE_CHANGES = ("epochs", "time_limit_s", "threads")
+
+
+def _identity(config: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in config.items() if k not in RESUMABLE_CHANGES}
+
+
+def parameter_groups(model: NOPE) -> list[list[torch.nn.Parameter]]:
+    """The pose network's parameters, and all the others."""
+    pose = {id(p) for p in model.pose.parameters()} if model.pose is not None else set()
+    groups = [
+        [p for p in model.parameters() if id(p) in pose],
+        [p for p in model.parameters() if id(p) not in pose],
+    ]
+    return [g for g in groups if g]
 
 
 def cosine(progress: float, final: float) -> float:

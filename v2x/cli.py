@@ -26,6 +26,10 @@ def positive_int(text: str) -> int:
     return value
 
 
+# the codec's quantizer names, listed here so `v2x --help` needs no codec import
+QUANTIZER_CHOICES = ["float32", "float16", "int8", "int4", "sign", "pca"]
+
+
 class CommandError(Exception):
     """An error the user can fix; printed without a traceback, exit status 2."""
 
@@ -93,6 +97,75 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from nope.dataset import Dataset
+    from nope.train import TrainConfig, train
+    from v2x.over_codec import codebook_to_state, fit_codebook, training_augment
+
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        seed=args.seed,
+        max_pairs=args.max_pairs,
+        threads=args.threads,
+        time_limit_s=args.time_limit * 60 if args.time_limit else None,
+        model={"dim": args.dim},
+    )
+    extras, augment = {}, None
+    if not args.no_codec:
+        book = fit_codebook(Dataset(args.data, "train"))
+        extras["codebook"] = codebook_to_state(book)
+        augment = training_augment(book)
+    try:
+        train(args.data, args.out, config, augment=augment, extras=extras)
+    except (FileNotFoundError, ValueError) as error:
+        raise CommandError(str(error)) from None
+    print(f"checkpoint: {args.out} (epoch log: {args.out}.log.jsonl)")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from v2x.over_codec import evaluate_checkpoint
+
+    try:
+        result = evaluate_checkpoint(
+            args.data, args.checkpoint, args.split, args.budget, args.quantizer, args.max_pairs
+        )
+    except (FileNotFoundError, ValueError) as error:
+        raise CommandError(str(error)) from None
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    keys = (
+        "pairs",
+        "precision",
+        "recall",
+        "f1",
+        "overlap_accuracy",
+        "nda",
+        "pose_rate",
+        "pe_median_m",
+        "re_median_deg",
+        "pose_recall_2m_5deg",
+        "packet_bytes_mean",
+        "pairs_per_s",
+    )
+    for key in keys:
+        print(
+            f"  {key:22s} {result[key]:.4g}"
+            if isinstance(result[key], float)
+            else f"  {key:22s} {result[key]}"
+        )
+    for source in ("geometric", "learned"):
+        r = result[source]
+        print(
+            f"  {source + ' pose':22s} rate {r['pose_rate']:.3f}  pe median "
+            f"{r['pe_median_m']:.2f} m  re median {r['re_median_deg']:.2f} deg"
+        )
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     module = BENCHMARKS[args.name]
     argv = ["--out", args.out] + (["--quick"] if args.quick else []) + args.extra
@@ -146,6 +219,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=["train", "test"], default="test")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.set_defaults(run=cmd_show)
+
+    p = sub.add_parser("train", help="train NOPE on a dataset's train split (resumable)")
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--out", required=True, help="checkpoint file; resumes if it exists")
+    p.add_argument("--epochs", type=positive_int, default=12)
+    p.add_argument("--batch-size", type=positive_int, default=32)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dim", type=positive_int, default=128, help="embedding width d")
+    p.add_argument("--max-pairs", type=positive_int, help="train on the first pairs only")
+    p.add_argument("--time-limit", type=float, help="minutes; stop after the epoch past it")
+    p.add_argument("--threads", type=positive_int, help="torch threads")
+    p.add_argument(
+        "--no-codec",
+        action="store_true",
+        help="train on clean graphs (no quantization noise in the loop)",
+    )
+    p.set_defaults(run=cmd_train)
+
+    p = sub.add_parser("evaluate", help="score a model on a dataset, packets through the codec")
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
+    p.add_argument("--split", choices=["train", "test"], default="test")
+    p.add_argument(
+        "--quantizer",
+        choices=QUANTIZER_CHOICES,
+        help="force a quantizer (default: the best that fits the budget)",
+    )
+    p.add_argument("--budget", type=positive_int, help="bytes per teammate packet")
+    p.add_argument("--max-pairs", type=positive_int, help="evaluate the first pairs only")
+    p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
+    p.set_defaults(run=cmd_evaluate)
 
     p = sub.add_parser("bench", help="run a benchmark from bench/")
     p.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")

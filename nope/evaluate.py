@@ -1,0 +1,164 @@
+"""Evaluation of NOPE (or any matcher) on pairs, with the metrics of the paper and more.
+
+Correspondences count over all pairs: a match claimed on a non-overlapping pair is a false
+positive. Pose errors are measured on truly overlapping pairs that were given a pose;
+`pose_rate` says how many were, and `pose_recall_2m_5deg` counts a pair without a pose as
+a miss, so no metric can be improved by declining to answer.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from nope import geometry, matching
+from nope.batch import collate
+from nope.dataset import PairRecord
+from nope.metrics import MatchCounts
+from nope.model import NOPE
+
+SWEEP_THRESHOLDS = tuple(np.round(np.arange(0.05, 1.0, 0.05), 2).tolist())
+
+
+@dataclass
+class Decisions:
+    """What a method decided for one pair."""
+
+    matches: np.ndarray  # [K x 2] (ego node, mate node)
+    overlap: bool
+    pose: np.ndarray | None = None  # [7] the reported pose, None when none was given
+    extra_poses: dict[str, np.ndarray | None] = field(default_factory=dict)  # by source
+
+
+def pose_metrics(poses: Sequence[np.ndarray | None], truths: Sequence[np.ndarray]) -> dict:
+    """Error statistics of poses for truly overlapping pairs (None: no pose given)."""
+    given = [(p, t) for p, t in zip(poses, truths) if p is not None and np.all(np.isfinite(p))]
+    out = {"pose_rate": len(given) / len(truths) if truths else 0.0}
+    if not given:
+        nan = float("nan")
+        return {
+            **out,
+            "pe_median_m": nan,
+            "pe_mean_m": nan,
+            "re_median_deg": nan,
+            "re_mean_deg": nan,
+            "re_chordal_mean": nan,
+            "pose_recall_2m_5deg": 0.0,
+        }
+    p, t = np.array([g[0] for g in given]), np.array([g[1] for g in given])
+    pe = geometry.translation_error(p, t)
+    re = geometry.rotation_error_deg(p[:, 3:], t[:, 3:])
+    chordal = geometry.chordal_error(p[:, 3:], t[:, 3:])
+    good = int(((pe <= 2.0) & (re <= 5.0)).sum())
+    return {
+        **out,
+        "pe_median_m": float(np.median(pe)),
+        "pe_mean_m": float(np.mean(pe)),
+        "re_median_deg": float(np.median(re)),
+        "re_mean_deg": float(np.mean(re)),
+        "re_chordal_mean": float(np.mean(chordal)),
+        "pose_recall_2m_5deg": good / len(truths),
+    }
+
+
+def score(pairs: Sequence[PairRecord], decisions: Sequence[Decisions]) -> dict:
+    """All correspondence, overlap and pose metrics of `decisions` on `pairs`."""
+    counts = MatchCounts()
+    for pair, d in zip(pairs, decisions):
+        counts.add(d.matches, pair.correspondences())
+    truth = np.array([p.overlap for p in pairs], bool)
+    said = np.array([d.overlap for d in decisions], bool)
+    overlapping = [k for k in range(len(pairs)) if truth[k]]
+    truths = [np.asarray(pairs[k].relative_pose) for k in overlapping]
+    result = {
+        "pairs": len(pairs),
+        **counts.as_dict(),
+        "overlap_accuracy": float((truth == said).mean()) if len(pairs) else 0.0,
+        "nda": float((~said[~truth]).mean()) if (~truth).any() else float("nan"),
+        "overlap_recall": float(said[truth].mean()) if truth.any() else float("nan"),
+        **pose_metrics([decisions[k].pose for k in overlapping], truths),
+    }
+    sources = sorted({s for d in decisions for s in d.extra_poses})
+    for source in sources:
+        poses = [decisions[k].extra_poses.get(source) for k in overlapping]
+        result[source] = pose_metrics(poses, truths)
+    return result
+
+
+def nope_decisions(
+    model: NOPE, pairs: Sequence[PairRecord], batch_size: int = 64, ransac_conf: dict | None = None
+) -> tuple[list[Decisions], float]:
+    """Run NOPE in eval mode; returns decisions and the model's seconds (batched).
+
+    Learned and geometric poses are both kept (extra_poses) so their gain is visible."""
+    model.eval()
+    decisions: list[Decisions] = []
+    seconds = 0.0
+    with torch.no_grad():
+        for start in range(0, len(pairs), batch_size):
+            chunk = pairs[start : start + batch_size]
+            data = collate(chunk, model.conf.max_nodes)
+            began = time.perf_counter()
+            out = model.predict(data, learned_pose="always", ransac_conf=ransac_conf)
+            seconds += time.perf_counter() - began
+            for k in range(len(chunk)):
+                overlap = bool(out["overlap"][k])
+                geometric = out["pose_geometric"][k] if out["geometric_success"][k] else None
+                decisions.append(
+                    Decisions(
+                        matches=out["matches"][k],
+                        overlap=overlap,
+                        pose=out["pose"][k] if overlap else None,
+                        extra_poses={
+                            "learned": out["pose_learned"][k] if overlap else None,
+                            "geometric": geometric if overlap else None,
+                        },
+                    )
+                )
+    return decisions, seconds
+
+
+def threshold_sweep(
+    model: NOPE,
+    pairs: Sequence[PairRecord],
+    thresholds: Sequence[float] = SWEEP_THRESHOLDS,
+    batch_size: int = 64,
+) -> list[dict]:
+    """F1 and overlap accuracy against tau (the paper's Fig. 5)."""
+    counts = [MatchCounts() for _ in thresholds]
+    right = np.zeros(len(thresholds))
+    negatives_right = np.zeros(len(thresholds))
+    negatives = sum(not p.overlap for p in pairs)
+    model.eval()
+    with torch.no_grad():
+        for start in range(0, len(pairs), batch_size):
+            chunk = pairs[start : start + batch_size]
+            data = collate(chunk, model.conf.max_nodes)
+            n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
+            g = model.stack(data)
+            probs = model.assign(model.encode(g), g, n, m)["match_probs"].numpy()
+            for t, threshold in enumerate(thresholds):
+                out = matching.match_batch(
+                    probs,
+                    data["ego_mask"].numpy(),
+                    data["mate_mask"].numpy(),
+                    threshold=threshold,
+                    min_matches=model.conf.min_matches,
+                )
+                for k, pair in enumerate(chunk):
+                    counts[t].add(out["matches"][k], pair.correspondences())
+                    right[t] += bool(out["overlap"][k]) == pair.overlap
+                    negatives_right[t] += (not pair.overlap) and not out["overlap"][k]
+    return [
+        {
+            "threshold": float(t),
+            **c.as_dict(),
+            "overlap_accuracy": float(r / max(len(pairs), 1)),
+            "nda": float(nr / negatives) if negatives else float("nan"),
+        }
+        for t, c, r, nr in zip(thresholds, counts, right, negatives_right)
+    ]

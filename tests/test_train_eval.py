@@ -1,0 +1,155 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from nope.batch import collate
+from nope.dataset import Dataset
+from nope.evaluate import Decisions, score
+from nope.train import TrainConfig, export, load_checkpoint, model_from_checkpoint, train
+from v2x.over_codec import codebook_from_state, codebook_to_state, fit_codebook, received
+
+TINY = {"dim": 32, "pose_layers": 1, "consensus_steps": 1}
+
+
+@pytest.fixture(scope="module")
+def checkpoint(small_dataset, tmp_path_factory):
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    config = TrainConfig(epochs=1, batch_size=16, max_pairs=64, validation_pairs=16, model=TINY)
+    train(small_dataset, path, config, log=lambda _: None, progress=False)
+    return path, config
+
+
+def test_training_checkpoints_logs_and_resumes(small_dataset, checkpoint):
+    path, config = checkpoint
+    state = load_checkpoint(path)
+    assert state["epoch"] == 1 and len(state["history"]) == 1
+    assert path.with_name(path.name + ".log.jsonl").read_text().count("\n") == 1
+    config.epochs = 2
+    resumed = train(small_dataset, path, config, log=lambda _: None, progress=False)
+    assert resumed["epoch"] == 2 and [h["epoch"] for h in resumed["history"]] == [1, 2]
+    with pytest.raises(ValueError, match="another configuration"):
+        train(
+            small_dataset,
+            path,
+            TrainConfig(epochs=3, model=TINY),
+            log=lambda _: None,
+            progress=False,
+        )
+
+
+def test_export_is_small_and_equivalent(small_dataset, checkpoint, tmp_path):
+    state = load_checkpoint(checkpoint[0])
+    size = export(state, tmp_path / "slim.pt")
+    assert size < (checkpoint[0]).stat().st_size / 2
+    full, slim = (
+        model_from_checkpoint(state),
+        model_from_checkpoint(load_checkpoint(tmp_path / "slim.pt")),
+    )
+    data = collate([Dataset(small_dataset, "test")[k] for k in range(4)])
+    with torch.no_grad():
+        a, b = full(data)["match_probs"], slim(data)["match_probs"]
+    assert torch.allclose(a, b, atol=2e-2)
+
+
+def test_codec_round_trip_keeps_ids_aligned(small_dataset):
+    pairs = [Dataset(small_dataset, "train")[k] for k in range(40)]
+    big = max(pairs, key=lambda p: p.mate.num_nodes)
+    arrived, size = received(big, budget=400)
+    assert size <= 400 and 0 < arrived.mate.num_nodes < big.mate.num_nodes
+    for node, object_id in zip(arrived.mate.positions, arrived.mate_object_ids):
+        original = np.flatnonzero(big.mate_object_ids == object_id)
+        assert np.min(np.abs(big.mate.positions[original] - node).max(axis=1)) < 0.01
+    assert arrived.overlap == bool(len(arrived.correspondences()))
+    book = fit_codebook(pairs)
+    assert codebook_from_state(codebook_to_state(book)).fingerprint == book.fingerprint
+    arrived, _ = received(big, quantizer="pca", book=book)
+    cosine = (arrived.mate.features * big.mate.features).sum(axis=1)
+    assert cosine.mean() > 0.8
+
+
+def test_scores_count_claims_on_non_overlapping_pairs(small_dataset):
+    pairs = [p for p in Dataset(small_dataset, "test")][:20]
+    perfect = [
+        Decisions(
+            p.correspondences(), p.overlap, np.asarray(p.relative_pose) if p.overlap else None
+        )
+        for p in pairs
+    ]
+    result = score(pairs, perfect)
+    assert result["f1"] == 1.0 and result["overlap_accuracy"] == 1.0 and result["nda"] == 1.0
+    assert result["pe_median_m"] < 1e-9 and result["pose_recall_2m_5deg"] == 1.0
+    negative = next(k for k, p in enumerate(pairs) if not p.overlap)
+    wrong = list(perfect)
+    wrong[negative] = Decisions(np.array([[0, 0]]), True, None)
+    worse = score(pairs, wrong)
+    assert worse["precision"] < 1.0 and worse["nda"] < 1.0 and worse["recall"] == 1.0
+
+
+def test_evaluate_command_writes_every_key(small_dataset, checkpoint, tmp_path):
+    out = tmp_path / "metrics.json"
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "v2x",
+            "evaluate",
+            "--data",
+            small_dataset,
+            "--checkpoint",
+            checkpoint[0],
+            "--budget",
+            "3000",
+            "--max-pairs",
+            "20",
+            "--json",
+            out,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(out.read_text())
+    for key in (
+        "pairs",
+        "precision",
+        "recall",
+        "f1",
+        "overlap_accuracy",
+        "nda",
+        "pose_rate",
+        "pe_median_m",
+        "pe_mean_m",
+        "re_median_deg",
+        "re_mean_deg",
+        "re_chordal_mean",
+        "pose_recall_2m_5deg",
+        "packet_bytes_mean",
+        "pairs_per_s",
+        "tau_sweep",
+    ):
+        assert key in metrics, key
+    assert metrics["pairs"] == 20 and metrics["packet_bytes_mean"] <= 3000
+    assert len(metrics["tau_sweep"]) > 10
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "v2x",
+            "evaluate",
+            "--data",
+            small_dataset,
+            "--checkpoint",
+            tmp_path / "none.pt",
+            "--json",
+            out,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "checkpoint not found" in bad.stderr

@@ -1,0 +1,132 @@
+"""Pairs as the ego receives them: the teammate's graph goes through the codec, the ego's
+own graph stays local. Used for training with quantization noise in the loop and for
+evaluating at a given quantizer or budget.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import replace
+
+import numpy as np
+
+import codec
+from nope.dataset import PairRecord, true_correspondences
+
+# Training draws budgets log-uniformly from this range (bytes): from a handful of sign-coded
+# nodes to float32 for every node, so the model sees every quantizer and node dropping.
+TRAIN_BUDGETS = (256, 65536)
+PCA_CODEBOOK_ID = 1
+PCA_DIM = 64
+
+
+def fit_codebook(pairs: Iterable[PairRecord], max_rows: int = 50_000) -> codec.Codebook:
+    """PCA codebook of the training features (stored with the model, named in packets)."""
+    rows, count = [], 0
+    for pair in pairs:
+        rows.append(pair.mate.features)
+        count += len(pair.mate.features)
+        if count >= max_rows:
+            break
+    return codec.fit_pca_codebook(np.concatenate(rows), PCA_DIM, PCA_CODEBOOK_ID)
+
+
+def codebook_to_state(book: codec.Codebook) -> dict:
+    return {"id": int(book.id), "mean": book.mean, "basis": book.basis, "inner": book.inner}
+
+
+def codebook_from_state(state: dict) -> codec.Codebook:
+    return codec.Codebook(
+        int(state["id"]), np.asarray(state["mean"]), np.asarray(state["basis"]), str(state["inner"])
+    )
+
+
+def received(
+    pair: PairRecord,
+    budget: int | None = None,
+    quantizer: str | None = None,
+    book: codec.Codebook | None = None,
+) -> tuple[PairRecord, int]:
+    """The pair after the teammate's graph crossed the codec, and the packet's size.
+
+    Nodes the codec dropped leave the graph with their object ids, and the overlap label
+    is recomputed from what actually arrived."""
+    packet = codec.encode(pair.mate, budget=budget, quantizer=quantizer, codebook=book)
+    codebooks = {book.id: book} if book is not None else None
+    decoded = codec.decode(packet, codebooks=codebooks)
+    mate_ids = np.asarray(pair.mate_object_ids)[decoded.node_index]
+    overlap = bool(len(true_correspondences(pair.ego_object_ids, mate_ids)))
+    return replace(
+        pair,
+        mate=decoded.graph,
+        mate_object_ids=mate_ids,
+        overlap=overlap,
+        hard_negative=pair.hard_negative and not overlap,
+    ), len(packet)
+
+
+def training_augment(book: codec.Codebook | None, share: float = 0.5):
+    """An augmentation for nope.train: with probability `share`, send the teammate's graph
+    at a log-uniform random budget (the codec picks the quantizer and may drop nodes)."""
+    low, high = np.log(TRAIN_BUDGETS[0]), np.log(TRAIN_BUDGETS[1])
+
+    def augment(pair: PairRecord, rng: np.random.Generator) -> PairRecord:
+        if rng.random() >= share:
+            return pair
+        budget = int(np.exp(rng.uniform(low, high)))
+        use_book = book if rng.random() < 0.5 else None
+        try:
+            return received(pair, budget=budget, book=use_book)[0]
+        except ValueError:  # budget below the smallest packet: send as is
+            return pair
+
+    return augment
+
+
+def receive_all(
+    pairs: list[PairRecord], budget: int | None, quantizer: str | None, book: codec.Codebook | None
+) -> tuple[list[PairRecord], list[int]]:
+    """Every pair as received, and each teammate packet's size in bytes."""
+    out, sizes = [], []
+    for pair in pairs:
+        arrived, size = received(pair, budget=budget, quantizer=quantizer, book=book)
+        out.append(arrived)
+        sizes.append(size)
+    return out, sizes
+
+
+def evaluate_checkpoint(
+    data: str,
+    checkpoint: str | None = None,
+    split: str = "test",
+    budget: int | None = None,
+    quantizer: str | None = None,
+    max_pairs: int | None = None,
+    sweep: bool = True,
+) -> dict:
+    """`v2x evaluate`: packets through the codec first, then the model, then the metrics."""
+    from nope.dataset import Dataset
+    from nope.evaluate import nope_decisions, score, threshold_sweep
+    from nope.inference import load_model
+
+    model, state = load_model(checkpoint)
+    book = codebook_from_state(state["codebook"]) if "codebook" in state else None
+    if quantizer == "pca" and book is None:
+        raise ValueError("this checkpoint carries no PCA codebook; choose another --quantizer")
+    dataset = Dataset(data, split)
+    count = len(dataset) if max_pairs is None else min(max_pairs, len(dataset))
+    pairs, sizes = receive_all([dataset[k] for k in range(count)], budget, quantizer, book)
+    decisions, seconds = nope_decisions(model, pairs)
+    result = {
+        **score(pairs, decisions),
+        "packet_bytes_mean": float(np.mean(sizes)),
+        "pairs_per_s": len(pairs) / seconds if seconds else float("nan"),
+        "quantizer": quantizer or "auto",
+        "budget": budget,
+        "split": split,
+        "threshold": model.conf.match_threshold,
+        "checkpoint": str(checkpoint or "shipped default"),
+    }
+    if sweep:
+        result["tau_sweep"] = threshold_sweep(model, pairs)
+    return result
