@@ -506,6 +506,7 @@ class NOPE(nn.Module):
         "translation_scale": 10.0,  # metres; the pose MLP's translation output is scaled by it
         "match_threshold": 0.65,  # tau on match probability, for match()/predict()
         "min_matches": 1,  # overlap iff at least this many matches, for match()/predict()
+        "verify_matches": True,  # predict(): keep only RANSAC inliers when RANSAC succeeds
     }
 
     def __init__(self, conf: dict[str, Any] | None = None) -> None:
@@ -669,6 +670,8 @@ class NOPE(nn.Module):
         for k in np.flatnonzero(result["overlap"]):
             if success[k] or np.isfinite(learned[k]).all():  # pose=False leaves learned NaN
                 poses[k], sources[k] = geometry.combine(estimates[k], learned[k])
+        if self.conf.verify_matches:
+            self._keep_inliers(result, estimates)
         result.update(
             pose_learned=learned,
             pose_geometric=np.stack([e.pose for e in estimates]),
@@ -678,3 +681,18 @@ class NOPE(nn.Module):
             pose_source=sources.astype(str),
         )
         return result
+
+    @staticmethod
+    def _keep_inliers(result: dict[str, Any], estimates: list) -> None:
+        """Geometric verification: where RANSAC found a consistent rigid motion, matches
+        that disagree with it are look-alikes, not the same object, so they are dropped."""
+        for k, est in enumerate(estimates):
+            if not est.success:
+                continue
+            for dropped in result["matches"][k][~est.inliers]:
+                result["matches0"][k, dropped[0]] = result["matches1"][k, dropped[1]] = -1
+                result["matching_scores0"][k, dropped[0]] = 0.0
+                result["matching_scores1"][k, dropped[1]] = 0.0
+            result["matches"][k] = result["matches"][k][est.inliers]
+            result["scores"][k] = result["scores"][k][est.inliers]
+            result["num_matches"][k] = len(result["matches"][k])

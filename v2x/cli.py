@@ -16,6 +16,13 @@ BENCHMARKS = {
     "floor": "bench.appearance_floor",
     "codec": "bench.codec_bench",
     "fuzz": "bench.fuzz_codec",
+    "compare": "bench.compare",
+    "packets": "bench.packet_size",
+    "rate-distortion": "bench.rate_distortion",
+    "sweep": "bench.emulation_sweep",
+    "inference": "bench.inference",
+    "tau": "bench.tau_figure",
+    "channel": "bench.channel_bench",
 }
 
 
@@ -83,13 +90,47 @@ def cmd_stats(args: argparse.Namespace) -> int:
     return 0
 
 
+def _model_on_pair(dataset, k: int, checkpoint: str):
+    """NOPE's matches [K x 2] and pose estimate [7] (None without overlap) on pair k."""
+    import numpy as np
+    import torch
+
+    from nope.batch import collate_graphs
+    from nope.inference import load_model
+
+    try:
+        pair = dataset[k]
+        model, _ = load_model(checkpoint)
+    except (IndexError, FileNotFoundError, ValueError) as error:
+        raise CommandError(str(error)) from None
+    data = collate_graphs([pair.ego], [pair.mate], model.conf.max_nodes)
+    with torch.no_grad():
+        out = model.predict(data)
+    matches, pose = out["matches"][0], out["pose"][0]
+    estimate = pose if bool(out["overlap"][0]) and np.isfinite(pose).all() else None
+    truth = {tuple(m) for m in pair.correspondences().tolist()}
+    right = sum(tuple(m) in truth for m in matches.tolist())
+    line = (
+        f"model: {len(matches)} matches ({right} correct of {len(truth)} true), overlap "
+        f"{bool(out['overlap'][0])} (truth {pair.overlap}), pose {out['pose_source'][0]}"
+    )
+    if estimate is not None and pair.overlap:
+        error = float(np.linalg.norm(estimate[:3] - pair.relative_pose[:3]))
+        line += f", position error {error:.2f} m"
+    print(line)
+    return matches, estimate
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     from nope.dataset import Dataset
     from v2x.figures import pair_figure, write_png
 
     dataset = Dataset(args.dataset, args.split)
+    matches = estimate = None
+    if args.checkpoint:
+        matches, estimate = _model_on_pair(dataset, args.pair, args.checkpoint)
     try:
-        image = pair_figure(dataset, args.pair)
+        image = pair_figure(dataset, args.pair, matches=matches, estimate=estimate)
     except IndexError as error:
         raise CommandError(str(error)) from None
     write_png(args.out, image)
@@ -109,7 +150,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         max_pairs=args.max_pairs,
         threads=args.threads,
         time_limit_s=args.time_limit * 60 if args.time_limit else None,
-        model={"dim": args.dim},
+        model={"dim": args.dim, "head": args.head},
     )
     extras, augment = {}, None
     if not args.no_codec:
@@ -218,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pair", type=int, default=0, help="pair index within the split")
     p.add_argument("--split", choices=["train", "test"], default="test")
     p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument(
+        "--checkpoint", help="draw this model's matches and pose estimate (default: the truth)"
+    )
     p.set_defaults(run=cmd_show)
 
     p = sub.add_parser("train", help="train NOPE on a dataset's train split (resumable)")
@@ -227,6 +271,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=positive_int, default=32)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dim", type=positive_int, default=128, help="embedding width d")
+    p.add_argument(
+        "--head",
+        choices=["dustbin", "sigmoid"],
+        default="dustbin",
+        help="assignment head: dual softmax with a dustbin, or independent sigmoids",
+    )
     p.add_argument("--max-pairs", type=positive_int, help="train on the first pairs only")
     p.add_argument("--time-limit", type=float, help="minutes; stop after the epoch past it")
     p.add_argument("--threads", type=positive_int, help="torch threads")

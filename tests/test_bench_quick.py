@@ -1,0 +1,175 @@
+"""Smoke tests of the figure benchmarks: each runs in --quick mode in-process on a tiny
+dataset and an untrained checkpoint, and must write a well-formed JSON and non-empty PNGs."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import codec
+from bench import emulation_sweep, inference, packet_size, rate_distortion, tau_figure
+from nope.dataset import Dataset
+from v2x.over_codec import codebook_to_state, fit_codebook
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(small_dataset, tmp_path_factory):
+    """An untrained NOPE({"dim": 128}) carrying a PCA codebook of the training features."""
+    book = fit_codebook(Dataset(small_dataset, "train"))
+    path = tmp_path_factory.mktemp("ckpt") / "untrained.pt"
+    return inference.untrained_checkpoint(path, extras={"codebook": codebook_to_state(book)})
+
+
+def read(path):
+    assert path.is_file(), path
+    return json.loads(path.read_text())
+
+
+def assert_png(path):
+    assert path.is_file(), path
+    data = path.read_bytes()
+    assert len(data) > 1000 and data.startswith(PNG_MAGIC)
+
+
+def number(value, allow_none=False):
+    if value is None:
+        return allow_none
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def test_packet_size(tmp_path):
+    assert packet_size.main(["--out", str(tmp_path), "--quick"]) == 0
+    result = read(tmp_path / "packet_size.json")
+    assert_png(tmp_path / "packet_size.png")
+    assert result["frames"] == 2 and result["image_size"] == [1280, 720]
+    sizes = {name: row["bytes_mean"] for name, row in result["sizes"].items()}
+    for row in result["rows"]:
+        assert number(row["bytes_mean"]) and row["bytes_mean"] > 0
+        assert row["transmission_ms"] == pytest.approx(row["bytes_mean"] * 8 / 7.2e6 * 1e3)
+        assert row["teammates_at_10hz"] == math.floor(7.2e6 / (8 * row["bytes_mean"] * 10))
+        assert row["bytes_min"] <= row["bytes_mean"] <= row["bytes_max"]
+    for quantizer in codec.QUANTIZERS:
+        assert quantizer in result["quantizers"] or quantizer in result["skipped_quantizers"]
+    assert sizes["image_raw"] > sizes["image_png"] and sizes["image_raw"] > sizes["image_jpeg90"]
+    assert sizes["image_jpeg90"] > sizes["graph_int8"]
+    chain = ["graph_float32", "graph_float16", "graph_int8", "graph_int4", "graph_sign"]
+    assert all(sizes[a] > sizes[b] for a, b in zip(chain, chain[1:]))
+    assert sizes["superglue_keypoints"] == 2048 * (2 + 1 + 256) * 4
+    assert sizes["covisnet_tokens"] == 128 * 24 * 2
+    assert sizes["covisnet_paper"] == 750_000 and sizes["nope_paper"] == 27_000
+
+
+def test_rate_distortion(tmp_path, small_dataset, checkpoint):
+    argv = ["--out", str(tmp_path), "--quick", "--threads", "1"]
+    argv += ["--data", str(small_dataset), "--checkpoint", str(checkpoint), "--max-pairs", "10"]
+    assert rate_distortion.main(argv) == 0
+    result = read(tmp_path / "rate_distortion.json")
+    assert_png(tmp_path / "rate_distortion.png")
+    budgets = result["budgets"]
+    assert budgets == sorted(budgets) and budgets[0] == 256 and budgets[-1] == 65536
+    expected = set(codec.QUANTIZERS) | {"auto"}
+    assert set(result["curves"]) | set(result["skipped_curves"]) == expected
+    assert {"float32", "float16", "int8", "int4", "sign", "pca"} <= set(result["curves"])
+    reference = result["reference"]
+    assert reference["quantizer"] == "float32" and reference["budget"] is None
+    for name, points in result["curves"].items():
+        assert [p["budget"] for p in points] == budgets
+        sent = [p for p in points if "error" not in p]
+        assert sent, name
+        for p in sent:
+            assert p["bytes_mean"] <= p["budget"] and p["bytes_max"] <= p["budget"]
+            assert 0 <= p["nodes_kept"] <= 1
+            for key in ("f1", "f1_e2e", "overlap_accuracy", "overlap_accuracy_e2e"):
+                assert number(p[key]) and 0 <= p[key] <= 1, (name, key)
+            assert p["f1_e2e"] <= p["f1"] + 1e-9  # a dropped true match is a miss end to end
+            assert number(p["pe_median_m"], allow_none=True)
+            if name == "float32":
+                assert p["bytes_mean"] <= reference["bytes_mean"]
+        for a, b in zip(sent, sent[1:]):  # more budget: never smaller packets, fewer nodes
+            assert b["bytes_mean"] >= a["bytes_mean"] and b["nodes_kept"] >= a["nodes_kept"]
+    assert result["target_f1"] == pytest.approx(0.99 * reference["f1_e2e"])
+    assert result["smallest_budget"] is None or result["smallest_budget"] in budgets
+    assert set(result["smallest_budget_per_curve"]) == set(result["curves"])
+
+
+def test_inference(tmp_path, checkpoint):
+    argv = ["--out", str(tmp_path), "--quick", "--threads", "1", "--checkpoint", str(checkpoint)]
+    assert inference.main(argv) == 0
+    result = read(tmp_path / "inference.json")
+    assert_png(tmp_path / "inference.png")
+    assert result["threads"] == 1 and result["sizes"] == [10, 40]
+    for op in ("match", "predict"):
+        for mode in ("single", "batched"):
+            for n in result["sizes"]:
+                value = result["pairs_per_s"][op][mode][str(n)]
+                assert number(value) and value > 0
+        assert set(result["verdict"][op]) >= {"single_ok", "batched_ok"}
+    assert result["targets"] == {
+        "single_pairs_per_s": 200.0,
+        "batched_pairs_per_s": 2000.0,
+        "max_nodes": 40,
+    }
+
+
+def test_synthetic_pairs_share_objects():
+    rng = np.random.default_rng(0)
+    ego, mate = inference.synthetic_pair(rng, 20, 384)
+    assert ego.num_nodes == mate.num_nodes == 20 and len(ego.edges) > 0
+    assert (ego.positions[:, 0] > 0).all() and (ego.positions[:, 0] <= 80).all()
+    similar = (ego.features @ mate.features.T).max(axis=1)
+    assert (similar > 0.8).sum() == 10  # half the objects are seen by both
+
+
+def test_tau_figure_computed_and_from_metrics(tmp_path, small_dataset, checkpoint):
+    argv = ["--out", str(tmp_path / "a"), "--quick", "--threads", "1"]
+    argv += ["--data", str(small_dataset), "--checkpoint", str(checkpoint), "--max-pairs", "10"]
+    assert tau_figure.main(argv) == 0
+    result = read(tmp_path / "a" / "tau_figure.json")
+    assert_png(tmp_path / "a" / "tau_figure.png")
+    taus = [p["threshold"] for p in result["sweep"]]
+    assert taus == sorted(taus) and len(taus) >= 10 and 0 < taus[0] and taus[-1] < 1
+    for p in result["sweep"]:
+        assert 0 <= p["f1"] <= 1 and 0 <= p["overlap_accuracy"] <= 1
+    assert result["best_f1"]["threshold"] in taus and result["model_threshold"] == 0.65
+    assert result["pairs"] == 10
+
+    metrics = tmp_path / "metrics.json"
+    metrics.write_text(json.dumps({"pairs": 10, "threshold": 0.65, "tau_sweep": result["sweep"]}))
+    assert tau_figure.main(["--out", str(tmp_path / "b"), "--metrics", str(metrics)]) == 0
+    again = read(tmp_path / "b" / "tau_figure.json")
+    assert_png(tmp_path / "b" / "tau_figure.png")
+    assert again["best_f1"] == result["best_f1"] and again["sweep"] == result["sweep"]
+
+    metrics.write_text(json.dumps({"pairs": 10}))
+    assert tau_figure.main(["--out", str(tmp_path / "c"), "--metrics", str(metrics)]) == 2
+
+
+def test_emulation_sweep(tmp_path, checkpoint):
+    if emulation_sweep.emulator_command() is None:
+        pytest.skip("the emulator is not available: `python -m v2x emulate --help` fails")
+    # one vehicle count and 2 s instead of --quick's 2 and 4 vehicles for 5 s: each run
+    # spends most of its time starting processes, and the file must stay under 90 s
+    argv = ["--out", str(tmp_path), "--quick", "--vehicles", "2", "--duration", "2"]
+    assert emulation_sweep.main(argv + ["--checkpoint", str(checkpoint)]) == 0
+    result = read(tmp_path / "emulation_sweep.json")
+    assert_png(tmp_path / "emulation_sweep.png")
+    rows = result["rows"]
+    assert [(r["vehicles"], r["budget"]) for r in rows] == [(2, 16384), (2, "auto")]
+    for r in rows:
+        assert r["error"] is None
+        assert 0 <= r["delivered_ratio"] <= 1 and r["offered_packets"] > 0
+        assert number(r["latency_p99_ms"]) and number(r["aoi_p50_ms"])
+        assert number(r["ego_f1"]) and number(r["ego_pe_median_m"], allow_none=True)
+        assert r["packet_bytes_mean"] <= (r["budget"] if r["budget"] != "auto" else 1e9)
