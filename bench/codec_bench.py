@@ -1,14 +1,23 @@
 """Codec benchmark: bytes, feature error and speed per quantizer, against pickle and savez.
 
-    python -m bench.codec_bench --out DIR [--quick]
+    python -m bench.codec_bench --out DIR [--quick] [--data DIR]
 
 For a typical graph (30 nodes) and a large one (100 nodes), D = 384, it measures the packet
 size of every quantizer, the feature round-trip error (1 - cosine, mean and max over nodes)
 and the encode and decode time per packet (median wall time over many runs). Features come
-in two flavours: isotropic random unit vectors (the worst case for PCA) and "decaying" ones
-(a power-law covariance spectrum, closer to learned embeddings); the PCA codebooks are
-fitted on 4000 separate draws of the same generator. Prints the machine and a table, and writes
-DIR/codec.json.
+in two flavours: isotropic random unit vectors (the worst case for codebooks) and "decaying"
+ones (a power-law covariance spectrum, closer to learned embeddings); the PCA and PQ
+codebooks of this table are fitted on 4000 separate draws of the same generator.
+
+Then a rate-distortion table: feature bytes per node against the feature error of every
+quantizer, including PCA (k = 64, 32) and PQ (m = 24, 48, 96, 192 sub-vectors) codebooks.
+With --data DIR (a nope-v2x dataset, e.g. /work/data/paper30k) the codebooks are fitted on
+up to --fit-rows features of its train split and the error is measured on every feature of
+its test split, each sent through encode/decode in packets of 30 nodes; without it (or when
+DIR is missing) on the "decaying" synthetic features. It states which codebook quantizers
+are strictly better (lower mean error at equal or fewer bytes) than which others.
+
+Prints the machine and the tables, and writes DIR/codec.json.
 """
 
 from __future__ import annotations
@@ -29,12 +38,24 @@ import msgpack
 import numpy as np
 import scipy
 
-from codec import decode, encode, encoded_size, fit_pca_codebook
-from codec.codebook import Codebook
+from codec import (
+    AnyCodebook,
+    PQCodebook,
+    decode,
+    encode,
+    encoded_size,
+    fit_pca_codebook,
+    fit_pq_codebook,
+)
+from codec.quantizers import layout
+from codec.wire import ITEMSIZE
 from nope.graph import ObservationGraph
 
 DIM = 384
 CHANNEL_BPS = 7.2e6  # the V2X channel the budgets are for
+PQ_SUBVECTORS = (24, 48, 96, 192)  # 16, 8, 4 and 2 dims per sub-vector at D = 384
+PCA_DIMS = (64, 32)
+PACKET_NODES = 30  # rate-distortion features travel in packets of this many nodes
 
 
 @dataclass
@@ -103,7 +124,7 @@ def measure_codec(
     decay: ObservationGraph,
     method: str,
     quantizer: str,
-    codebooks: tuple[Codebook, Codebook] | None,
+    codebooks: tuple[AnyCodebook, AnyCodebook] | None,
     runs: int,
 ) -> Row:
     iso_cb, decay_cb = codebooks if codebooks else (None, None)
@@ -180,19 +201,134 @@ def measure_baselines(name: str, graph: ObservationGraph, runs: int) -> list[Row
     return rows
 
 
-def budget_timings(graph: ObservationGraph, runs: int) -> dict[str, dict[str, object]]:
+def budget_timings(
+    graph: ObservationGraph, runs: int, books: list[AnyCodebook] | None = None
+) -> dict[str, dict[str, object]]:
     """encode(budget=B) with automatic quantizer choice: what it picks and what it costs."""
+    registry = {book.id: book for book in books or []}
     result = {}
-    for budget in (60000, 15000, 8000, 3000, 1000):
-        data = encode(graph, budget=budget)
-        packet = decode(data)
+    for budget in (60000, 15000, 8000, 3000, 2000, 1000):
+        data = encode(graph, budget=budget, codebook=books)
+        packet = decode(data, codebooks=registry)
         result[str(budget)] = {
             "bytes": len(data),
             "quantizer": packet.quantizer,
             "nodes_kept": packet.graph.num_nodes,
-            "encode_us": median_us(lambda budget=budget: encode(graph, budget=budget), runs),
+            "encode_us": median_us(
+                lambda budget=budget: encode(graph, budget=budget, codebook=books), runs
+            ),
         }
     return result
+
+
+# --- rate-distortion ------------------------------------------------------------------------
+
+
+@dataclass
+class RDRow:
+    """One quantizer on the rate-distortion curve."""
+
+    method: str
+    feature_bytes_per_node: int  # the feature arrays' data bytes per node (codes + scale)
+    packet_bytes: int  # a whole packet of PACKET_NODES nodes
+    err_mean: float  # 1 - cos between sent and decoded feature, over every test feature
+    err_p99: float
+    err_max: float
+    fit_s: float | None  # codebook fitting time
+    dominated_by: list[str]  # methods with lower mean error at equal or fewer bytes
+    beats: list[str]  # methods this one has lower mean error than, at equal or fewer bytes
+
+
+def feature_bytes(quantizer: str, book: AnyCodebook | None) -> int:
+    """Data bytes per node of the feature arrays (the msgpack framing is per packet)."""
+    if isinstance(book, PQCodebook):
+        return book.subvectors
+    name, width = (book.inner, book.k) if book is not None else (quantizer, DIM)
+    return sum(
+        ITEMSIZE[dtype] * int(np.prod(shape)) for dtype, shape in layout(name, 1, width).values()
+    )
+
+
+def load_split(path: Path, split: str) -> np.ndarray:
+    """Every node feature of one split of a dataset, [M x D] float32 (views, not pairs, so
+    that no observation counts twice)."""
+    from nope.dataset import Dataset
+
+    dataset = Dataset(path, split)
+    return np.concatenate([shard.arrays["features"] for shard in dataset.shards()]).astype(
+        np.float32
+    )
+
+
+def round_trip_error(features: np.ndarray, quantizer: str, book: AnyCodebook | None) -> np.ndarray:
+    """1 - cos per feature after encode/decode in packets of PACKET_NODES nodes."""
+    registry = {book.id: book} if book is not None else None
+    rng = np.random.default_rng(0)
+    errors = []
+    for start in range(0, len(features), PACKET_NODES):
+        chunk = features[start : start + PACKET_NODES]
+        graph = make_graph(rng, len(chunk), chunk)
+        data = encode(graph, quantizer=quantizer, codebook=book)
+        errors.append(cosine_error(chunk, decode(data, codebooks=registry).graph.features))
+    return np.concatenate(errors)
+
+
+def rate_distortion(
+    train: np.ndarray, test: np.ndarray, iterations: int
+) -> tuple[list[RDRow], dict[str, object]]:
+    """Fit the codebooks on `train`, measure every quantizer on `test`."""
+    methods: list[tuple[str, str, AnyCodebook | None, float | None]] = [
+        (q, q, None, None) for q in ("float32", "float16", "int8", "int4", "sign")
+    ]
+    for index, k in enumerate(PCA_DIMS):
+        start = time.perf_counter()
+        book = fit_pca_codebook(train, k, 100 + index, "int8")
+        methods.append((f"pca k={k} int8", "pca", book, time.perf_counter() - start))
+    for index, m in enumerate(PQ_SUBVECTORS):
+        start = time.perf_counter()
+        book = fit_pq_codebook(train, m, 200 + index, iterations=iterations, seed=0)
+        methods.append((f"pq m={m}", "pq", book, time.perf_counter() - start))
+        print(f"  fitted pq m={m} in {methods[-1][3]:.1f} s", flush=True)
+    graph = make_graph(np.random.default_rng(1), PACKET_NODES, test[:PACKET_NODES])
+    rows = []
+    for name, quantizer, book, fit_s in methods:
+        err = round_trip_error(test, quantizer, book)
+        rows.append(
+            RDRow(
+                method=name,
+                feature_bytes_per_node=feature_bytes(quantizer, book),
+                packet_bytes=encoded_size(graph, quantizer, codebook=book),
+                err_mean=float(err.mean()),
+                err_p99=float(np.quantile(err, 0.99)),
+                err_max=float(err.max()),
+                fit_s=fit_s,
+                dominated_by=[],
+                beats=[],
+            )
+        )
+    for a in rows:
+        for b in rows:
+            if a is not b and a.feature_bytes_per_node <= b.feature_bytes_per_node:
+                if a.err_mean < b.err_mean:
+                    a.beats.append(b.method)
+                    b.dominated_by.append(a.method)
+    return rows, {"train_rows": len(train), "test_rows": len(test), "iterations": iterations}
+
+
+def print_rd_table(rows: list[RDRow]) -> None:
+    header = (
+        f"{'method':<16} {'B/node':>6} {'pkt B':>6} {'1-cos mean':>10} {'p99':>9} {'max':>9} "
+        f"{'fit s':>6}  strictly better than (lower mean error, <= bytes)"
+    )
+    print(header)
+    print("-" * len(header))
+    for r in sorted(rows, key=lambda r: -r.feature_bytes_per_node):
+        beats = ", ".join(b for b in r.beats if b not in ("float32", "float16")) or "-"
+        print(
+            f"{r.method:<16} {r.feature_bytes_per_node:>6} {r.packet_bytes:>6} "
+            f"{r.err_mean:>10.3e} {r.err_p99:>9.2e} {r.err_max:>9.2e} "
+            f"{_fmt(r.fit_s, '6.1f')}  {beats}"
+        )
 
 
 def machine() -> dict[str, object]:
@@ -233,8 +369,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="directory for codec.json")
     parser.add_argument("--quick", action="store_true", help="fewer timing runs (smoke test)")
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="dataset directory for the rate-distortion table (default: synthetic features)",
+    )
+    parser.add_argument(
+        "--fit-rows", type=int, default=50000, help="training features the codebooks see"
+    )
+    parser.add_argument("--iterations", type=int, default=10, help="k-means iterations of PQ")
     args = parser.parse_args(argv)
     runs = 100 if args.quick else 2000
+    fit_rows = min(args.fit_rows, 8000) if args.quick else args.fit_rows
 
     info = machine()
     print("machine: " + ", ".join(f"{k}={v}" for k, v in info.items()))
@@ -244,11 +391,16 @@ def main(argv: list[str] | None = None) -> int:
         "pca64/int8": (64, "int8"),
         "pca32/int8": (32, "int8"),
     }
-    fitted = {}
+    fitted: dict[str, tuple[str, tuple[AnyCodebook, AnyCodebook]]] = {}
     for index, (method, (k, inner)) in enumerate(codebooks.items()):
         iso = fit_pca_codebook(unit_rows(rng.normal(size=(4000, DIM))), k, 2 * index, inner)
         decay = fit_pca_codebook(decaying_source.draw(4000), k, 2 * index + 1, inner)
-        fitted[method] = (iso, decay)
+        fitted[method] = ("pca", (iso, decay))
+    for index, m in enumerate(PQ_SUBVECTORS):
+        base = 10 + 2 * index
+        iso = fit_pq_codebook(unit_rows(rng.normal(size=(4000, DIM))), m, base, args.iterations)
+        decay = fit_pq_codebook(decaying_source.draw(4000), m, base + 1, args.iterations)
+        fitted[f"pq m={m}"] = ("pq", (iso, decay))
 
     rows: list[Row] = []
     budgets = {}
@@ -257,10 +409,12 @@ def main(argv: list[str] | None = None) -> int:
         decay = make_graph(rng, n, decaying_source.draw(n))
         for quantizer in ("float32", "float16", "int8", "int4", "sign"):
             rows.append(measure_codec(name, graph, decay, quantizer, quantizer, None, runs))
-        for method, pair in fitted.items():
-            rows.append(measure_codec(name, graph, decay, method, "pca", pair, runs))
+        for method, (quantizer, pair) in fitted.items():
+            rows.append(measure_codec(name, graph, decay, method, quantizer, pair, runs))
         rows += measure_baselines(name, graph, runs)
         budgets[name] = budget_timings(graph, max(runs // 4, 20))
+        books = [fitted["pca64/int8"][1][0], fitted["pq m=48"][1][0]]
+        budgets[f"{name}, pca64 + pq48"] = budget_timings(graph, max(runs // 4, 20), books)
 
     print_table(rows)
     for name, table in budgets.items():
@@ -269,6 +423,22 @@ def main(argv: list[str] | None = None) -> int:
             for b, v in table.items()
         )
         print(f"auto quantizer, {name}: {picks}")
+
+    if args.data is not None and (args.data / "meta.json").is_file():
+        source = f"dataset {args.data}: fit on train, measured on test"
+        train, test = load_split(args.data, "train"), load_split(args.data, "test")
+        if args.quick:
+            test = test[:3000]
+    else:
+        if args.data is not None:
+            print(f"no dataset at {args.data}: rate-distortion on synthetic features instead")
+        source = "synthetic decaying-spectrum features (bench.codec_bench.DecayingFeatures)"
+        train, test = decaying_source.draw(fit_rows), decaying_source.draw(6000)
+    if len(train) > fit_rows:
+        train = train[np.sort(np.random.default_rng(0).choice(len(train), fit_rows, False))]
+    print(f"rate-distortion, {source}: {len(train)} train rows, {len(test)} test rows")
+    rd_rows, rd_info = rate_distortion(train, test, args.iterations)
+    print_rd_table(rd_rows)
     info["load_average_1min_end"] = os.getloadavg()[0]
     args.out.mkdir(parents=True, exist_ok=True)
     report = {
@@ -277,6 +447,12 @@ def main(argv: list[str] | None = None) -> int:
         "feature_dim": DIM,
         "rows": [asdict(r) for r in rows],
         "auto_budget": budgets,
+        "rate_distortion": {
+            "source": source,
+            **rd_info,
+            "packet_nodes": PACKET_NODES,
+            "rows": [asdict(r) for r in rd_rows],
+        },
     }
     (args.out / "codec.json").write_text(json.dumps(report, indent=1))
     print(f"wrote {args.out / 'codec.json'}")

@@ -27,7 +27,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
-from codec import DecodeError, Packet, decode, encode, fit_pca_codebook
+from codec import DecodeError, Packet, decode, encode, fit_pca_codebook, fit_pq_codebook
 from nope.graph import ObservationGraph
 
 HEADER = struct.Struct("<4sBHIIQBHHHI")
@@ -59,22 +59,26 @@ class Fuzzer:
         self.reasons: Counter[str] = Counter()  # how often each kind of DecodeError came up
         rng = np.random.default_rng(seed)
         self.codebook = fit_pca_codebook(_graph(rng, 80, 16).features, 6, 5, "int4")
-        self.codebooks = {5: self.codebook}
+        # PQ: 4 sub-vectors of 4 dims, 50 centroids (so codes 50..255 are out of range)
+        self.pq = fit_pq_codebook(_graph(rng, 80, 16).features, 4, 6, iterations=3, centroids=50)
+        self.codebooks = {5: self.codebook, 6: self.pq}
+        books = [self.codebook, self.pq]
         self.packets = []
-        for i in range(60):
-            quantizer = ["float32", "float16", "int8", "int4", "sign", "pca"][i % 6]
-            graph = _graph(rng, int(rng.integers(0, 25)), 16 if quantizer == "pca" else 1 + i)
+        for i in range(70):
+            quantizer = ["float32", "float16", "int8", "int4", "sign", "pca", "pq"][i % 7]
+            d = 16 if quantizer in ("pca", "pq") else 1 + i
+            graph = _graph(rng, int(rng.integers(0, 25)), d)
             budget = (
                 None
                 if i % 3
-                else max(400, len(encode(graph, quantizer=quantizer, codebook=self.codebook)) // 2)
+                else max(400, len(encode(graph, quantizer=quantizer, codebook=books)) // 2)
             )
             self.packets.append(
                 encode(
                     graph,
                     budget=budget,
                     quantizer=quantizer,
-                    codebook=self.codebook,
+                    codebook=books,
                     send_edges=i % 4 == 0,
                     sender_id=i,
                     seq=i * 7,
@@ -111,8 +115,8 @@ class Fuzzer:
             "sender": r.randrange(2**32),
             "seq": r.randrange(2**32),
             "stamp": r.randrange(2**64),
-            "qid": r.choice([1, 2, 3, 4, 5, 6, r.randrange(256)]),
-            "cb": r.choice([0, 0, 5, r.randrange(65536)]),
+            "qid": r.choice([1, 2, 3, 4, 5, 6, 7, r.randrange(256)]),
+            "cb": r.choice([0, 0, 5, 6, r.randrange(65536)]),
             "n": r.choice([0, 1, 2, 3, r.randrange(30), r.randrange(65536)]),
             "d": r.choice([1, 2, 4, 16, r.randrange(70), r.randrange(65536)]),
         }
@@ -229,13 +233,19 @@ class Fuzzer:
         looser ones, so that both the shallow and the deep checks get exercised."""
         r = self.random
         n, d = r.randrange(5), r.randrange(1, 20)
-        qid = r.randrange(1, 6)
+        qid = r.randrange(1, 8)
+        cb = 0
+        if qid == 6:
+            qid = 7  # PQ bodies (PCA ones are near-duplicates of the scalar ones)
+        if qid == 7:
+            d, cb = r.choice([(16, 6), (16, 6), (16, 5), (r.randrange(1, 20), 6)])
         feat = {
             1: ("<f4", [n, d]),
             2: ("<f2", [n, d]),
             3: ("|i1", [n, d]),
             4: ("|u1", [n, (d + 1) // 2]),
             5: ("|u1", [n, (d + 7) // 8]),
+            7: ("|u1", [n, 4]),
         }[qid]
         specs = {"pos": ("<i2", [n, 3]), "cls": ("|u1", [n]), "conf": ("|u1", [n]), "feat": feat}
         if qid in (3, 4):
@@ -255,11 +265,14 @@ class Fuzzer:
                 body[key] = self._array(n, d) if r.random() < 0.85 else self._value()
         if flags & 2:
             body["n0"] = r.choice([n + 1, n + 5, n, 70000, True])
+        if qid == 7:
+            fingerprint = self.pq.fingerprint
+            body["cb"] = r.choice([fingerprint, fingerprint, fingerprint ^ 1, -1, "cb", None])
         if not near_valid:
             for key in r.sample(KEYS, r.randrange(3)):
                 body[key] = self._value()
         raw = msgpack.packb(body, use_bin_type=True)
-        return self._header(raw, n=n, d=d, qid=qid, flags=flags, cb=0)
+        return self._header(raw, n=n, d=d, qid=qid, flags=flags, cb=cb)
 
     # -- checking ----------------------------------------------------------------------------
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
-from codec.codebook import CODEBOOKS, Codebook
+from codec.codebook import CODEBOOKS, AnyCodebook, PQCodebook
 from codec.encoder import dequantize_positions
 from codec.quantizers import QUANTIZER_NAMES, Spec, dequantize, layout, normalize_rows
 from codec.wire import (
@@ -53,7 +53,7 @@ class Packet:
     seq: int
     timestamp_ns: int
     quantizer: str  # one of QUANTIZERS
-    codebook_id: int  # 0 unless quantizer == "pca"
+    codebook_id: int  # 0 unless quantizer is "pca" or "pq"
     graph: ObservationGraph
     node_index: np.ndarray  # [N] int64 index of each node in the sender's graph
     original_num_nodes: int  # node count of the sender's graph before dropping
@@ -146,15 +146,24 @@ def _features(body: dict, n: int, k: int, scalar: str) -> np.ndarray:
     return dequantize(scalar, arrays, k)
 
 
+def _pq_features(body: dict, n: int, codebook: PQCodebook) -> np.ndarray:
+    """Concatenated centroids named by the [n x m] codes, not yet renormalized."""
+    codes = _array(body, "feat", ("|u1",), (n, codebook.subvectors))
+    if codebook.size < 256 and n and codes.max() >= codebook.size:
+        raise DecodeError(f"PQ code {codes.max()} out of range: the codebook has {codebook.size}")
+    return codebook.reconstruct(codes)
+
+
 def decode(
     data: bytes,
-    codebooks: Mapping[int, Codebook] | None = None,
+    codebooks: Mapping[int, AnyCodebook] | None = None,
     max_nodes: int = 1024,
     max_dim: int = 4096,
 ) -> Packet:
     """Parse and validate one packet; raise DecodeError if anything is off.
 
-    codebooks maps ids to Codebook for PCA packets (default: the CODEBOOKS registry).
+    codebooks maps ids to Codebook (PCA) or PQCodebook for the packets that name one
+    (default: the CODEBOOKS registry).
     max_nodes and max_dim bound what a packet may make us allocate. Without flag EDGES the
     graph's edges are delaunay_edges of the decoded positions, which ObservationGraph builds
     when first asked for (the sender's edges are the same function of the same numbers; see
@@ -190,19 +199,28 @@ def decode(
     if not 1 <= d <= max_dim:
         raise DecodeError(f"feature dim {d} outside [1, max_dim={max_dim}]")
     codebook = None
-    if quantizer == "pca":
+    if quantizer in ("pca", "pq"):
         registry = CODEBOOKS if codebooks is None else codebooks
         codebook = registry.get(codebook_id)
         if codebook is None:
             raise DecodeError(f"unknown codebook {codebook_id}")
+        kind = getattr(codebook, "kind", None)
+        if kind != quantizer:
+            raise DecodeError(
+                f"codebook {codebook_id} is a {kind} codebook, packet says {quantizer}"
+            )
         if codebook.dim != d:
             raise DecodeError(f"codebook {codebook_id} has D={codebook.dim}, packet says {d}")
     elif codebook_id != 0:
         raise DecodeError(f"codebook id {codebook_id} given for quantizer {quantizer}")
 
     body = _unpack_body(data[HEADER_SIZE : total - CRC_SIZE])
-    scalar = codebook.inner if codebook is not None else quantizer
-    expected_keys = {"pos", "cls", "conf", *layout(scalar, 0, 1)}
+    if quantizer == "pq":
+        scalar = None
+        expected_keys = {"pos", "cls", "conf", "feat"}
+    else:
+        scalar = codebook.inner if codebook is not None else quantizer
+        expected_keys = {"pos", "cls", "conf", *layout(scalar, 0, 1)}
     if codebook is not None:
         expected_keys.add("cb")
     if flags & DROPPED:
@@ -220,7 +238,9 @@ def decode(
     # Hostile scales can overflow float32; that is caught below, so numpy need not warn (a
     # warning turned into an error by the caller's filters would escape as another type).
     with np.errstate(over="ignore", invalid="ignore"):
-        if codebook is not None:
+        if quantizer == "pq":
+            features = _pq_features(body, n, codebook)
+        elif codebook is not None:
             features = codebook.reconstruct(_features(body, n, codebook.k, scalar))
         else:
             features = _features(body, n, d, scalar)

@@ -15,8 +15,15 @@ from functools import cached_property
 import msgpack
 import numpy as np
 
-from codec.codebook import Codebook
-from codec.quantizers import FIDELITY_ORDER, QUANTIZER_IDS, QUANTIZERS, layout, quantize
+from codec.codebook import AnyCodebook, Codebook, PQCodebook
+from codec.quantizers import (
+    CODEBOOK_QUANTIZERS,
+    FIDELITY_ORDER,
+    QUANTIZER_IDS,
+    QUANTIZERS,
+    layout,
+    quantize,
+)
 from codec.wire import (
     CRC,
     HEADER,
@@ -134,12 +141,35 @@ class _Plan:
     edges: np.ndarray | None  # [E x 2] when sent
 
 
+Books = dict[str, AnyCodebook]  # codebook by the quantizer that uses it ("pca", "pq")
+
+
+def _books(codebook: AnyCodebook | Sequence[AnyCodebook] | None) -> Books:
+    """The codebooks a caller passed (None, one, or a sequence), by kind; one per kind."""
+    if codebook is None:
+        return {}
+    if isinstance(codebook, Codebook | PQCodebook):
+        given = [codebook]
+    elif isinstance(codebook, Sequence) and not isinstance(codebook, str):
+        given = list(codebook)
+    else:
+        raise ValueError(f"codebook must be a codebook or a sequence of them, got {codebook!r}")
+    books: Books = {}
+    for book in given:
+        if not isinstance(book, Codebook | PQCodebook):
+            raise ValueError(f"expected a Codebook or PQCodebook, got {type(book).__name__}")
+        if book.kind in books:
+            raise ValueError(f"at most one {book.kind} codebook may be given")
+        books[book.kind] = book
+    return books
+
+
 class _Planner:
     """Body layouts and exact sizes for (quantizer, number of kept nodes) candidates."""
 
-    def __init__(self, nodes: _Nodes, codebook: Codebook | None, send_edges: bool) -> None:
+    def __init__(self, nodes: _Nodes, books: Books | AnyCodebook | None, send_edges: bool) -> None:
         self.nodes = nodes
-        self.codebook = codebook
+        self.books = books if isinstance(books, dict) else _books(books)
         self.send_edges = send_edges
         self._edges: dict[int, np.ndarray] = {}  # by kept count: Delaunay is the costly part
 
@@ -159,8 +189,12 @@ class _Planner:
             ("conf", ("|u1", (n,))),
         ]
         if quantizer == "pca":
-            entries += layout(self.codebook.inner, n, self.codebook.k).items()
-            entries.append(("cb", self.codebook.fingerprint))
+            book = self.books["pca"]
+            entries += layout(book.inner, n, book.k).items()
+            entries.append(("cb", book.fingerprint))
+        elif quantizer == "pq":
+            book = self.books["pq"]
+            entries += [("feat", ("|u1", (n, book.subvectors))), ("cb", book.fingerprint)]
         else:
             entries += layout(quantizer, n, nodes.dim).items()
         if n < nodes.count:
@@ -179,25 +213,56 @@ class _Planner:
         return _Plan(quantizer, n, entries, packet_size(entries), edges)
 
 
-def _candidates(quantizer: str | None, codebook: Codebook | None, dim: int) -> list[str]:
-    """The quantizers encode() may use, most faithful first. A codebook given together with
-    a scalar quantizer is simply not used."""
+def _candidates(quantizer: str | None, books: Books, dim: int) -> list[str]:
+    """The quantizers encode() may use, most faithful first. Codebook quantizers are
+    candidates only when their codebook is given; codebooks given together with a scalar
+    quantizer are simply not used."""
     if quantizer is not None and quantizer not in QUANTIZERS:
         raise ValueError(f"unknown quantizer {quantizer!r}; choose from {QUANTIZERS}")
-    if quantizer not in (None, "pca"):
+    if quantizer is not None and quantizer not in CODEBOOK_QUANTIZERS:
         return [quantizer]
-    if codebook is None:
-        if quantizer == "pca":
-            raise ValueError("quantizer 'pca' needs a codebook")
-        return [q for q in FIDELITY_ORDER if q != "pca"]
-    if codebook.dim != dim:
-        raise ValueError(f"codebook {codebook.id} is for D={codebook.dim}, graph has D={dim}")
-    return list(FIDELITY_ORDER) if quantizer is None else ["pca"]
+    if quantizer is not None and quantizer not in books:
+        kind = "Codebook" if quantizer == "pca" else "PQCodebook"
+        raise ValueError(f"quantizer {quantizer!r} needs a codebook (a codec.{kind})")
+    for kind, book in books.items():
+        if quantizer in (None, kind) and book.dim != dim:
+            raise ValueError(f"codebook {book.id} is for D={book.dim}, graph has D={dim}")
+    if quantizer is not None:
+        return [quantizer]
+    return [q for q in FIDELITY_ORDER if q not in CODEBOOK_QUANTIZERS or q in books]
+
+
+def _most_kept(planner: _Planner, quantizer: str, budget: int) -> int:
+    """The largest number of the most useful nodes that fit `budget` under `quantizer` (whose
+    empty packet fits but full one does not)."""
+    everyone = planner.nodes.count
+    empty = planner.size(quantizer, 0)
+    # Search the kept count with `lo` fitting and `hi` not, so the result fits even if the
+    # size were not monotone in n (with edges it follows the triangulation). The size grows
+    # by a near-constant amount per node, so a linear guess usually settles it in two steps;
+    # bisection finishes the job otherwise.
+    lo, hi = 0, everyone
+    if everyone > 1:
+        per_node = (planner.size(quantizer, everyone - 1) - empty) / (everyone - 1)
+        guess = min(max(int((budget - empty) / max(per_node, 1.0)), 1), everyone - 1)
+        if planner.size(quantizer, guess) <= budget:
+            lo = guess
+            if guess + 1 < everyone and planner.size(quantizer, guess + 1) > budget:
+                hi = guess + 1
+        else:
+            hi = guess
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if planner.size(quantizer, mid) <= budget:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def _choose(planner: _Planner, candidates: Sequence[str], budget: int | None) -> _Plan:
-    """The most faithful candidate that fits every node, else the most compact one with as
-    many of the most useful nodes as fit."""
+    """The most faithful candidate that fits every node, else the most compact one (fewest
+    bytes per node) with as many of the most useful nodes as fit."""
     everyone = planner.nodes.count
     if budget is None:
         return planner.plan(candidates[0], everyone)
@@ -206,36 +271,25 @@ def _choose(planner: _Planner, candidates: Sequence[str], budget: int | None) ->
         if size <= budget:
             return planner.plan(quantizer, everyone)
     # Nothing fits everyone. Keeping more nodes beats finer features (matching needs the
-    # geometry of many objects more than precise descriptors), so take the smallest codes.
-    compact = candidates[int(np.argmin(sizes))]  # argmin: first, i.e. most faithful, on ties
-    empty = planner.size(compact, 0)
-    if empty > budget:
+    # geometry of many objects more than precise descriptors), so take the fewest bytes per
+    # node among the candidates whose empty packet fits. Among equals (sign and a PQ code of
+    # as many bytes) the one that keeps more nodes wins, then the more faithful one.
+    empties = [planner.size(q, 0) for q in candidates]
+    feasible = [i for i, empty in enumerate(empties) if empty <= budget]
+    if not feasible:
         # (a tiny graph sent whole can be smaller than an empty packet that lists drops)
-        minimum = min(empty, *sizes)
+        minimum = min(*empties, *sizes)
         raise ValueError(
             f"budget of {budget} bytes is below the minimum packet size of {minimum} bytes"
         )
-    # Search the kept count with `lo` fitting and `hi` not, so the result fits even if the
-    # size were not monotone in n (with edges it follows the triangulation). The size grows
-    # by a near-constant amount per node, so a linear guess usually settles it in two steps;
-    # bisection finishes the job otherwise.
-    lo, hi = 0, everyone
-    if everyone > 1:
-        per_node = (planner.size(compact, everyone - 1) - empty) / (everyone - 1)
-        guess = min(max(int((budget - empty) / max(per_node, 1.0)), 1), everyone - 1)
-        if planner.size(compact, guess) <= budget:
-            lo = guess
-            if guess + 1 < everyone and planner.size(compact, guess + 1) > budget:
-                hi = guess + 1
-        else:
-            hi = guess
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if planner.size(compact, mid) <= budget:
-            lo = mid
-        else:
-            hi = mid
-    return planner.plan(compact, lo)
+    per_node = {i: sizes[i] - empties[i] for i in feasible}  # (x everyone, a common factor)
+    cheapest = min(per_node.values())
+    ties = [candidates[i] for i in feasible if per_node[i] == cheapest]
+    if len(ties) == 1:
+        return planner.plan(ties[0], _most_kept(planner, ties[0], budget))
+    kept = [_most_kept(planner, q, budget) for q in ties]
+    best = int(np.argmax(kept))  # argmax: the first, i.e. most faithful, on ties
+    return planner.plan(ties[best], kept[best])
 
 
 def _check_uint(name: str, value: int, bits: int) -> None:
@@ -246,15 +300,18 @@ def _check_uint(name: str, value: int, bits: int) -> None:
 def _write(
     nodes: _Nodes,
     plan: _Plan,
-    codebook: Codebook | None,
+    books: Books,
     sender_id: int,
     seq: int,
     timestamp_ns: int,
 ) -> bytes:
     kept = nodes.kept(plan.num_kept)
     features = nodes.features[kept]
+    book = books.get(plan.quantizer)  # a codebook quantizer's codebook, else None
     if plan.quantizer == "pca":
-        arrays = quantize(codebook.inner, codebook.project(features))
+        arrays = quantize(book.inner, book.project(features))
+    elif plan.quantizer == "pq":
+        arrays = {"feat": book.encode(features)}
     else:
         arrays = quantize(plan.quantizer, features)
     arrays["pos"] = nodes.pos_cm[kept]
@@ -283,7 +340,7 @@ def _write(
         int(seq),
         int(timestamp_ns),
         QUANTIZER_IDS[plan.quantizer],
-        codebook.id if plan.quantizer == "pca" else 0,
+        0 if book is None else book.id,
         plan.num_kept,
         nodes.dim,
         len(body_bytes),
@@ -303,17 +360,19 @@ def encode(
     seq: int = 0,
     timestamp_ns: int = 0,
     quantizer: str | None = None,
-    codebook: Codebook | None = None,
+    codebook: AnyCodebook | Sequence[AnyCodebook] | None = None,
     send_edges: bool = False,
 ) -> bytes:
     """One packet for `graph`, at most `budget` bytes long (no limit when budget is None).
 
-    quantizer=None picks the most faithful of FIDELITY_ORDER that fits every node ("pca" is
-    a candidate only when `codebook` is given); when none does, nodes are dropped (lowest
-    confidence, then farthest, then highest index first) under the most compact one. A fixed
-    quantizer drops nodes the same way. send_edges=True adds the Delaunay edges of the sent
-    positions (flag EDGES). Raises ValueError for invalid input or a budget below the
-    smallest possible packet. Same input, same bytes.
+    codebook: a PCA `Codebook`, a `PQCodebook`, or a sequence holding at most one of each.
+    quantizer=None picks the most faithful of FIDELITY_ORDER that fits every node ("pca" and
+    "pq" are candidates only when their codebook is given); when none does, nodes are
+    dropped (lowest confidence, then farthest, then highest index first) under the most
+    compact one (fewest bytes per node). A fixed quantizer drops nodes the same way.
+    send_edges=True adds the Delaunay edges of the sent positions (flag EDGES). Raises
+    ValueError for invalid input or a budget below the smallest possible packet. Same
+    input, same bytes.
     """
     _check_uint("sender_id", sender_id, 32)
     _check_uint("seq", seq, 32)
@@ -321,18 +380,20 @@ def encode(
     if budget is not None and not isinstance(budget, int | np.integer):
         raise ValueError(f"budget must be an integer or None, got {budget!r}")
     nodes = _Nodes(graph)
-    candidates = _candidates(quantizer, codebook, nodes.dim)
-    plan = _choose(_Planner(nodes, codebook, send_edges), candidates, budget)
-    return _write(nodes, plan, codebook, sender_id, seq, timestamp_ns)
+    books = _books(codebook)
+    candidates = _candidates(quantizer, books, nodes.dim)
+    plan = _choose(_Planner(nodes, books, send_edges), candidates, budget)
+    return _write(nodes, plan, books, sender_id, seq, timestamp_ns)
 
 
 def encoded_size(
     graph: ObservationGraph,
     quantizer: str,
-    codebook: Codebook | None = None,
+    codebook: AnyCodebook | Sequence[AnyCodebook] | None = None,
     send_edges: bool = False,
 ) -> int:
     """Exact length of encode(graph, quantizer=quantizer, ...) with no budget, by arithmetic."""
     nodes = _Nodes(graph)
-    (quantizer,) = _candidates(quantizer, codebook, nodes.dim)
-    return _Planner(nodes, codebook, send_edges).size(quantizer, nodes.count)
+    books = _books(codebook)
+    (quantizer,) = _candidates(quantizer, books, nodes.dim)
+    return _Planner(nodes, books, send_edges).size(quantizer, nodes.count)

@@ -2,8 +2,9 @@
 
 Each quantizer is three things: its *layout* (the body arrays it writes, by key, with their
 dtype strings and shapes, so sizes can be predicted without encoding), `quantize` and
-`dequantize`. The exact formulas are in docs/wire-format.md, section "Quantizers"; the PCA
-quantizer (codec/codebook.py) wraps one of these around its projection coefficients.
+`dequantize`. The exact formulas are in docs/wire-format.md, section 5. The two codebook
+quantizers live in codec/codebook.py: PCA wraps one of these around its projection
+coefficients, PQ sends one centroid index (a byte) per sub-vector.
 """
 
 from __future__ import annotations
@@ -18,18 +19,25 @@ QUANTIZER_IDS: dict[str, int] = {
     "int4": 4,
     "sign": 5,
     "pca": 6,
+    "pq": 7,
 }
 QUANTIZER_NAMES: dict[int, str] = {v: k for k, v in QUANTIZER_IDS.items()}
 QUANTIZERS: tuple[str, ...] = tuple(QUANTIZER_IDS)
 SCALAR_QUANTIZERS: tuple[str, ...] = ("float32", "float16", "int8", "int4", "sign")
+# Quantizers that need a shared codebook, named by the header's codebook id.
+CODEBOOK_QUANTIZERS: tuple[str, ...] = ("pca", "pq")
 # sign is not offered inside PCA: it throws away magnitudes, and PCA coefficients carry their
 # information in their (decaying) magnitudes, not in a direction on the unit sphere.
 PCA_INNER_QUANTIZERS: tuple[str, ...] = ("float32", "float16", "int8", "int4")
 # Most faithful first; encode(quantizer=None) takes the first one that fits every node.
-# "pca" sits below int4: on the benchmark's embedding-like features a 64-dim int8 codebook
-# errs 4-7x more than int4 at 40% of its size, and beats sign at a similar size
-# (docs/wire-format.md, section 8).
-FIDELITY_ORDER: tuple[str, ...] = ("float32", "float16", "int8", "int4", "pca", "sign")
+# The codebook quantizers are candidates only when their codebook is given. Measured on the
+# project's features (docs/wire-format.md, sections 8 and 12.1; 1 - cos mean): PQ with 16,
+# 8 or 4 dims per sub-vector (24-96 bytes per node) errs 0.22-0.043, 5-25x more than int4
+# (0.0085); only 2 dims per sub-vector (192 bytes) beats int4 (0.0036). Above int4, a
+# coarse PQ codebook would displace int4; below it, the worst case is a fine one losing to
+# int4. PQ beats every PCA codebook measured and, at its 48 bytes, sign (0.14 vs 0.20).
+# "pca" keeps its place from the synthetic decaying spectrum, where it beats sign.
+FIDELITY_ORDER: tuple[str, ...] = ("float32", "float16", "int8", "int4", "pq", "pca", "sign")
 
 Spec = tuple[str, tuple[int, ...]]  # (numpy dtype string, shape) of one body array
 

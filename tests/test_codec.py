@@ -8,16 +8,20 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from codec import (
+    CODEBOOK_QUANTIZERS,
     CODEBOOKS,
     FIDELITY_ORDER,
     QUANTIZERS,
     Codebook,
     DecodeError,
     Flag,
+    PQCodebook,
     decode,
     encode,
     encoded_size,
     fit_pca_codebook,
+    fit_pq_codebook,
+    load_codebook,
     register_codebook,
 )
 from codec.encoder import _Nodes, _Planner
@@ -122,8 +126,9 @@ def test_zero_feature_rows_stay_zero() -> None:
 @pytest.mark.parametrize("quantizer", QUANTIZERS)
 def test_empty_graph_round_trips(quantizer: str) -> None:
     codebook = Codebook(2, np.zeros(9), np.eye(9)[:3], "int4")
-    data = encode(ObservationGraph.empty(9), quantizer=quantizer, codebook=codebook)
-    packet = decode(data, codebooks={2: codebook})
+    pq = PQCodebook(5, np.arange(36, dtype=np.float32).reshape(3, 4, 3))
+    data = encode(ObservationGraph.empty(9), quantizer=quantizer, codebook=[codebook, pq])
+    packet = decode(data, codebooks={2: codebook, 5: pq})
     assert packet.graph.num_nodes == 0 and packet.graph.feature_dim == 9
     assert packet.original_num_nodes == 0 and not packet.dropped
     assert packet.graph.edges.shape == (0, 2) and packet.quantizer == quantizer
@@ -226,7 +231,8 @@ def test_budget_is_never_exceeded(n, d, seed, fraction, quantizer) -> None:
     assert packet.dropped == (packet.graph.num_nodes < n) == bool(packet.flags & Flag.DROPPED)
     assert packet.original_num_nodes == n
     assert_nodes_match(graph, packet.graph, packet.node_index)
-    order = [q for q in FIDELITY_ORDER if q != "pca"] if quantizer is None else [quantizer]
+    order = [q for q in FIDELITY_ORDER if q not in CODEBOOK_QUANTIZERS]
+    order = order if quantizer is None else [quantizer]
     planner = _Planner(_Nodes(graph), None, False)
     if not packet.dropped:  # the most faithful quantizer that fits everyone
         for better in order[: order.index(packet.quantizer)]:
@@ -253,7 +259,7 @@ def test_drop_order_confidence_then_distance_then_index() -> None:
 
 def test_auto_quantizer_degrades_in_fidelity_order() -> None:
     graph = random_graph(np.random.default_rng(10))
-    sizes = {q: encoded_size(graph, q) for q in QUANTIZERS if q != "pca"}
+    sizes = {q: encoded_size(graph, q) for q in QUANTIZERS if q not in CODEBOOK_QUANTIZERS}
     assert sizes["float32"] > sizes["float16"] > sizes["int8"] > sizes["int4"] > sizes["sign"]
     for quantizer, size in sizes.items():
         packet = decode(encode(graph, budget=size))
@@ -388,3 +394,323 @@ def test_decoded_arrays_are_writable_and_independent() -> None:
     graph.features[0, 0] = 5.0
     graph.positions[0, 0] = 5.0
     assert decode(data).graph.features[0, 0] != 5.0
+
+
+# --- product quantization ------------------------------------------------------------------
+
+
+def pq_for(d: int, m: int, seed: int = 0, rows: int = 1500, centroids: int = 256) -> PQCodebook:
+    draw = structured_features(np.random.default_rng(seed), d=d)
+    return fit_pq_codebook(draw(rows), m, codebook_id=20 + seed, seed=seed, centroids=centroids)
+
+
+@pytest.mark.parametrize(
+    ("d", "m", "mean_bound", "max_bound"), [(96, 24, 0.06, 0.08), (96, 48, 0.008, 0.012)]
+)
+def test_pq_round_trip_on_structured_features(d, m, mean_bound, max_bound) -> None:
+    """Measured on 3 seeds: 4 dims per sub-vector, mean 0.040-0.042, max 0.050-0.054; 2 dims,
+    mean 0.0043-0.0045, max 0.0060-0.0066 (features near a rank-16 subspace)."""
+    rng = np.random.default_rng(30)
+    draw = structured_features(rng, d=d)
+    pq = fit_pq_codebook(draw(2000), m, codebook_id=4, seed=1)
+    graph = random_graph(rng, d=d)
+    graph.features[:] = draw(30)
+    data = encode(graph, quantizer="pq", codebook=pq, sender_id=3, seq=8)
+    assert len(data) == encoded_size(graph, "pq", codebook=pq)
+    # the features cost m bytes per node, plus the fingerprint's 8 bytes per packet
+    assert len(data) - encoded_size(graph, "sign") == 30 * (m - d // 8) + 8
+    packet = decode(data, codebooks={4: pq})
+    assert (packet.quantizer, packet.codebook_id, packet.sender_id, packet.seq) == ("pq", 4, 3, 8)
+    assert_nodes_match(graph, packet.graph, slice(None))
+    features = packet.graph.features
+    assert features.dtype == np.float32 and features.shape == (30, d)
+    np.testing.assert_allclose(np.linalg.norm(features, axis=1), 1.0, atol=1e-5)
+    error = cosine_error(graph.features, features)
+    assert error.mean() < mean_bound and error.max() < max_bound
+
+
+def test_pq_is_near_exact_on_clustered_features() -> None:
+    """Features made of few prototypes: every sub-vector has at most 40 distinct values up to
+    small noise, so k-means with 256 centroids recovers them and only the noise is lost."""
+    rng = np.random.default_rng(31)
+    prototypes = unit_rows(rng.normal(size=(40, 48)))
+
+    def draw(count: int) -> np.ndarray:
+        picks = prototypes[rng.integers(0, 40, count)]
+        return unit_rows(picks + 0.002 * rng.normal(size=picks.shape))
+
+    pq = fit_pq_codebook(draw(2000), 6, codebook_id=9)
+    graph = random_graph(rng, n=50, d=48)
+    graph.features[:] = draw(50)
+    features = decode(encode(graph, quantizer="pq", codebook=pq), codebooks={9: pq}).graph.features
+    assert cosine_error(graph.features, features).max() < 1e-3
+
+
+def test_pq_codes_are_the_nearest_centroids() -> None:
+    pq = pq_for(16, 4, centroids=32)
+    x = structured_features(np.random.default_rng(32), d=16)(200)
+    codes = pq.encode(x)
+    assert codes.dtype == np.uint8 and codes.shape == (200, 4) and codes.max() < 32
+    for j in range(4):
+        sub = x[:, 4 * j : 4 * j + 4]
+        distances = ((sub[:, None, :] - pq.centroids[j][None]) ** 2).sum(axis=2)
+        chosen = distances[np.arange(200), codes[:, j]]
+        np.testing.assert_allclose(chosen, distances.min(axis=1), rtol=1e-5, atol=1e-6)
+    expected = np.concatenate([pq.centroids[j][codes[:, j]] for j in range(4)], axis=1)
+    np.testing.assert_array_equal(pq.reconstruct(codes), expected)
+
+
+def test_pq_fit_finds_separated_clusters() -> None:
+    """Four well-separated blobs per sub-vector and K = 4: the centroids are the blob means."""
+    rng = np.random.default_rng(33)
+    centres = np.array([[-10.0, 0.0], [10.0, 0.0], [0.0, -10.0], [0.0, 10.0]])
+    labels = rng.integers(0, 4, (400, 3))
+    x = (centres[labels] + 0.1 * rng.normal(size=(400, 3, 2))).reshape(400, 6)
+    pq = fit_pq_codebook(x, 3, codebook_id=1, centroids=4, iterations=30, seed=5)
+    for j in range(3):
+        means = np.array([x[labels[:, j] == c, 2 * j : 2 * j + 2].mean(axis=0) for c in range(4)])
+        nearest = ((means[:, None] - pq.centroids[j][None]) ** 2).sum(axis=2).argmin(axis=1)
+        assert sorted(nearest) == [0, 1, 2, 3]
+        np.testing.assert_allclose(pq.centroids[j][nearest], means, atol=1e-4)
+
+
+def test_pq_fit_is_deterministic_given_the_seed() -> None:
+    x = structured_features(np.random.default_rng(34), d=32)(800)
+    a = fit_pq_codebook(x, 8, codebook_id=3, seed=7, centroids=64)
+    b = fit_pq_codebook(x.copy(), 8, codebook_id=3, seed=7, centroids=64)
+    np.testing.assert_array_equal(a.centroids, b.centroids)
+    assert a.fingerprint == b.fingerprint
+    c = fit_pq_codebook(x, 8, codebook_id=3, seed=8, centroids=64)
+    assert c.fingerprint != a.fingerprint
+    assert fit_pq_codebook(x, 8, codebook_id=4, seed=7, centroids=64).fingerprint != a.fingerprint
+    graph = random_graph(np.random.default_rng(35), d=32)
+    assert encode(graph, quantizer="pq", codebook=a) == encode(graph, quantizer="pq", codebook=b)
+
+
+def test_pq_save_load_round_trip(tmp_path) -> None:
+    pq = pq_for(24, 6, centroids=40)
+    path = tmp_path / "pq.npz"
+    pq.save(path)
+    with np.load(path, allow_pickle=False) as data:  # plain arrays only
+        assert sorted(data.files) == ["centroids", "id", "kind"]
+    for loaded in (PQCodebook.load(path), load_codebook(path)):
+        assert isinstance(loaded, PQCodebook)
+        assert (loaded.id, loaded.fingerprint) == (pq.id, pq.fingerprint)
+        np.testing.assert_array_equal(loaded.centroids, pq.centroids)
+    graph = random_graph(np.random.default_rng(36), d=24)
+    data = encode(graph, quantizer="pq", codebook=pq)
+    np.testing.assert_array_equal(
+        decode(data, codebooks={pq.id: load_codebook(path)}).graph.features,
+        decode(data, codebooks={pq.id: pq}).graph.features,
+    )
+    pca = fit_pca_codebook(structured_features(np.random.default_rng(37), d=24)(100), 4, 8)
+    pca.save(tmp_path / "pca.npz")
+    assert isinstance(load_codebook(tmp_path / "pca.npz"), Codebook)
+    with pytest.raises(ValueError, match="lacks"):
+        PQCodebook.load(tmp_path / "pca.npz")
+    np.savez(tmp_path / "odd.npz", id=np.uint16(1), kind=np.array("opq"), centroids=pq.centroids)
+    with pytest.raises(ValueError, match="kind"):
+        load_codebook(tmp_path / "odd.npz")
+    with pytest.raises(ValueError, match="kind"):
+        PQCodebook.load(tmp_path / "odd.npz")
+
+
+def test_unknown_or_wrong_pq_codebook_is_rejected() -> None:
+    pq = pq_for(32, 8, seed=1)
+    graph = random_graph(np.random.default_rng(38), d=32)
+    data = encode(graph, quantizer="pq", codebook=pq)
+    with pytest.raises(DecodeError, match=f"unknown codebook {pq.id}"):
+        decode(data)  # the default registry does not hold it
+    with pytest.raises(DecodeError, match=f"unknown codebook {pq.id}"):
+        decode(data, codebooks={pq.id + 1: pq})
+    other = pq_for(32, 8, seed=2)  # another model's codebook under the same id
+    other = PQCodebook(pq.id, other.centroids)
+    with pytest.raises(DecodeError, match="fingerprint mismatch"):
+        decode(data, codebooks={pq.id: other})
+    pca = fit_pca_codebook(graph.features, 8, pq.id)
+    with pytest.raises(DecodeError, match="is a pca codebook, packet says pq"):
+        decode(data, codebooks={pq.id: pca})
+    with pytest.raises(DecodeError, match="is a pq codebook, packet says pca"):
+        decode(encode(graph, quantizer="pca", codebook=pca), codebooks={pq.id: pq})
+    wide = PQCodebook(pq.id, np.zeros((8, 4, 5)))
+    with pytest.raises(DecodeError, match="has D=40"):
+        decode(data, codebooks={pq.id: wide})
+    register_codebook(pq)
+    try:
+        assert decode(data).quantizer == "pq"
+        with pytest.raises(ValueError, match="already registered"):
+            register_codebook(other)
+        with pytest.raises(ValueError, match="already registered"):
+            register_codebook(pca)  # one id space for both kinds
+    finally:
+        CODEBOOKS.pop(pq.id)
+
+
+def test_codebook_argument_forms() -> None:
+    rng = np.random.default_rng(39)
+    graph = random_graph(rng, d=32)
+    pca = fit_pca_codebook(structured_features(rng, d=32)(200), 8, 1)
+    pq = pq_for(32, 8)
+    expected = encode(graph, quantizer="pq", codebook=pq)
+    for form in ([pq], (pq,), [pca, pq], (pq, pca)):
+        assert encode(graph, quantizer="pq", codebook=form) == expected
+    assert encode(graph, quantizer="pca", codebook=[pq, pca]) == encode(
+        graph, quantizer="pca", codebook=pca
+    )
+    assert encode(graph, codebook=[]) == encode(graph)
+    with pytest.raises(ValueError, match="at most one pq codebook"):
+        encode(graph, codebook=[pq, pq_for(32, 4)])
+    with pytest.raises(ValueError, match="at most one pca codebook"):
+        encode(graph, codebook=(pca, pca))
+    with pytest.raises(ValueError, match="expected a Codebook or PQCodebook"):
+        encode(graph, codebook=[pq, "pca"])
+    with pytest.raises(ValueError, match="codebook must be"):
+        encode(graph, codebook="pq")
+    with pytest.raises(ValueError, match="needs a codebook"):
+        encode(graph, quantizer="pq", codebook=pca)
+    with pytest.raises(ValueError, match="needs a codebook"):
+        encoded_size(graph, "pq")
+    with pytest.raises(ValueError, match="D=16"):
+        encode(graph, codebook=[pca, pq_for(16, 4)])
+    # a codebook that is not used is not checked
+    assert encode(graph, quantizer="pca", codebook=[pca, pq_for(16, 4)])
+
+
+def test_pq_validation() -> None:
+    x = structured_features(np.random.default_rng(40), d=12)(300)
+    with pytest.raises(ValueError, match="divide"):
+        fit_pq_codebook(x, 5, codebook_id=1)
+    with pytest.raises(ValueError, match="centroids"):
+        fit_pq_codebook(x[:100], 3, codebook_id=1)  # 256 centroids need 256 rows
+    with pytest.raises(ValueError, match="centroids"):
+        fit_pq_codebook(x, 3, codebook_id=1, centroids=257)
+    with pytest.raises(ValueError, match="finite"):
+        fit_pq_codebook(np.full((300, 12), np.nan), 3, codebook_id=1)
+    with pytest.raises(ValueError, match="iterations"):
+        fit_pq_codebook(x, 3, codebook_id=1, iterations=-1)
+    with pytest.raises(ValueError, match="codebook id"):
+        fit_pq_codebook(x, 3, codebook_id=70000)
+    with pytest.raises(ValueError, match=r"\[m x K x D/m\]"):
+        PQCodebook(1, np.zeros((4, 12)))
+    with pytest.raises(ValueError, match="K <= 256"):
+        PQCodebook(1, np.zeros((4, 300, 3)))
+    with pytest.raises(ValueError, match="NaN"):
+        PQCodebook(1, np.full((4, 2, 3), np.inf))
+    pq = fit_pq_codebook(x, 3, codebook_id=1, iterations=0)  # the initial rows only
+    assert pq.centroids.shape == (3, 256, 4) and (pq.dim, pq.subvectors, pq.subdim) == (12, 3, 4)
+    with pytest.raises(ValueError):
+        pq.centroids[0, 0, 0] = 1.0  # shared by every packet: read-only
+
+
+def test_pq_zero_and_tiny_graphs() -> None:
+    pq = PQCodebook(3, np.array([[[1.0], [-1.0]], [[0.5], [2.0]]]))  # D = 2, K = 2
+    graph = random_graph(np.random.default_rng(41), n=4, d=2)
+    graph.features[:] = [[0.9, 0.6], [-3.0, 1.9], [0.0, 0.0], [1.0, 5.0]]
+    features = decode(encode(graph, quantizer="pq", codebook=pq), codebooks={3: pq}).graph.features
+    expected = unit_rows(np.array([[1.0, 0.5], [-1.0, 2.0], [1.0, 0.5], [1.0, 2.0]]))
+    np.testing.assert_allclose(features, expected, rtol=1e-6)  # zero rows: nearest centroids
+
+
+def test_auto_quantizer_places_pq_after_int4_and_before_pca() -> None:
+    rng = np.random.default_rng(42)
+    draw = structured_features(rng, d=64)
+    pca = fit_pca_codebook(draw(300), k=24, codebook_id=3)  # 28 bytes per node
+    pq = fit_pq_codebook(draw(600), 16, codebook_id=4)  # 16 bytes per node
+    books = {3: pca, 4: pq}
+    graph = random_graph(rng, d=64)
+    size = {q: encoded_size(graph, q, codebook=[pca, pq]) for q in QUANTIZERS}
+    assert size["int4"] > size["pca"] > size["pq"] > size["sign"]  # 36, 28, 16, 8 per node
+
+    def pick(budget: int, codebook) -> str:
+        packet = decode(encode(graph, budget=budget, codebook=codebook), codebooks=books)
+        assert not packet.dropped
+        return packet.quantizer
+
+    assert pick(size["int4"], [pca, pq]) == "int4"
+    assert pick(size["int4"] - 1, [pca, pq]) == "pq"  # pq outranks pca, which also fits
+    assert pick(size["int4"] - 1, pca) == "pca"
+    assert pick(size["int4"] - 1, pq) == "pq"
+    assert pick(size["pq"], [pca, pq]) == "pq"
+    assert pick(size["pq"] - 1, [pca, pq]) == "sign"
+    assert pick(size["pca"], [pca]) == "pca"
+
+
+def test_dropping_prefers_pq_over_sign_at_equal_cost_per_node() -> None:
+    """D = 384, m = 48: sign and PQ both cost 48 bytes per node; PQ, far more faithful, is
+    used unless its 8 fingerprint bytes cost a node."""
+    rng = np.random.default_rng(43)
+    pq = fit_pq_codebook(unit_rows(rng.normal(size=(300, 384))), 48, codebook_id=5, iterations=2)
+    graph = random_graph(rng, n=40)
+    planner = _Planner(_Nodes(graph), [pq], False)
+    chosen = set()
+    for budget in range(planner.size("sign", 10), planner.size("sign", 12) + 60, 7):
+        packet = decode(encode(graph, budget=budget, codebook=pq), codebooks={5: pq})
+        sign = decode(encode(graph, budget=budget, quantizer="sign")).graph.num_nodes
+        alone = decode(encode(graph, budget=budget, quantizer="pq", codebook=pq), codebooks={5: pq})
+        kept = alone.graph.num_nodes
+        assert packet.dropped and packet.graph.num_nodes == max(kept, sign)
+        assert packet.quantizer == ("pq" if kept >= sign else "sign")
+        chosen.add(packet.quantizer)
+    assert chosen == {"pq", "sign"}  # both cases happened
+
+
+PQ_BOOKS = {d: pq_for(d, d // 4, rows=400, centroids=64) for d in (8, 48, 384)}
+PCA_BOOKS = {
+    d: fit_pca_codebook(structured_features(np.random.default_rng(d), d)(200), d // 8 or 1, 30 + d)
+    for d in (8, 48, 384)
+}
+
+
+@settings(
+    max_examples=200,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(
+    n=st.integers(0, 70),
+    d=st.sampled_from([8, 48, 384]),
+    seed=st.integers(0, 2**32 - 1),
+    fraction=st.floats(0.0, 1.0),
+    quantizer=st.sampled_from([None, None, None, "pq"]),
+    with_pca=st.booleans(),
+    send_edges=st.booleans(),
+)
+def test_budget_is_never_exceeded_with_pq(
+    n, d, seed, fraction, quantizer, with_pca, send_edges
+) -> None:
+    rng = np.random.default_rng(seed)
+    graph = random_graph(rng, n=n, d=d, spread=rng.choice([5.0, 80.0, 500.0]))
+    books = [PQ_BOOKS[d], PCA_BOOKS[d]] if with_pca else [PQ_BOOKS[d]]
+    registry = {book.id: book for book in books}
+    budget = int(fraction * encoded_size(graph, "int8", send_edges=send_edges))
+    try:
+        data = encode(
+            graph, budget=budget, quantizer=quantizer, codebook=books, send_edges=send_edges
+        )
+    except ValueError as error:
+        minimum = int(str(error).split("minimum packet size of ")[1].split()[0])
+        assert budget < minimum
+        fitting = encode(
+            graph, budget=minimum, quantizer=quantizer, codebook=books, send_edges=send_edges
+        )
+        assert len(fitting) == minimum
+        return
+    assert len(data) <= budget
+    packet = decode(data, codebooks=registry)
+    assert packet.original_num_nodes == n and packet.dropped == (packet.graph.num_nodes < n)
+    assert_nodes_match(graph, packet.graph, packet.node_index)
+    order = [q for q in FIDELITY_ORDER if q != "pca" or with_pca] if quantizer is None else ["pq"]
+    planner = _Planner(_Nodes(graph), books, send_edges)
+    if not packet.dropped:  # the most faithful quantizer that fits everyone
+        for better in order[: order.index(packet.quantizer)]:
+            assert planner.size(better, n) > budget
+    else:  # the fewest bytes per node, and one more node would not fit
+        per_node = {
+            q: planner.size(q, n) - planner.size(q, 0)
+            for q in order
+            if planner.size(q, 0) <= budget
+        }
+        assert per_node[packet.quantizer] == min(per_node.values())
+        assert planner.size(packet.quantizer, packet.graph.num_nodes + 1) > budget

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from codec import DecodeError, Packet, decode, encode, fit_pca_codebook
+from codec import DecodeError, Packet, decode, encode, fit_pca_codebook, fit_pq_codebook
 from nope.graph import ObservationGraph
 
 FUZZ = settings(
@@ -38,14 +38,17 @@ def small_graph(seed: int, n: int, d: int) -> ObservationGraph:
 
 
 CODEBOOK = fit_pca_codebook(small_graph(0, 64, 12).features, 4, 3, "int8")
-CODEBOOKS = {3: CODEBOOK}
+# 6 sub-vectors of 2 dims with 40 centroids each: codes 40..255 are invalid, so that a
+# mutated code byte can land out of range
+PQ = fit_pq_codebook(small_graph(1, 64, 12).features, 6, 4, iterations=3, centroids=40)
+CODEBOOKS = {3: CODEBOOK, 4: PQ}
 
 
 def _valid_packets() -> list[bytes]:
     packets = []
-    for i, quantizer in enumerate(["float32", "float16", "int8", "int4", "sign", "pca"]):
+    for i, quantizer in enumerate(["float32", "float16", "int8", "int4", "sign", "pca", "pq"]):
         graph = small_graph(i, n=1 + 2 * i, d=12)
-        packets.append(encode(graph, quantizer=quantizer, codebook=CODEBOOK))
+        packets.append(encode(graph, quantizer=quantizer, codebook=[CODEBOOK, PQ]))
     graph = small_graph(9, n=10, d=12)
     packets.append(encode(graph, quantizer="int8", send_edges=True))
     packets.append(encode(graph, quantizer="sign", budget=300, send_edges=True))  # dropped
@@ -53,7 +56,17 @@ def _valid_packets() -> list[bytes]:
     return packets
 
 
-PACKETS = _valid_packets()
+def _pq_packets() -> list[bytes]:
+    packets = []
+    for i, (n, budget, edges) in enumerate([(1, None, False), (9, None, True), (20, 320, False)]):
+        graph = small_graph(20 + i, n=n, d=12)
+        packets.append(encode(graph, budget, quantizer="pq", codebook=PQ, send_edges=edges))
+    packets.append(encode(ObservationGraph.empty(12), quantizer="pq", codebook=PQ))
+    return packets
+
+
+PQ_PACKETS = _pq_packets()
+PACKETS = _valid_packets() + PQ_PACKETS
 
 
 def seal(without_crc: bytes) -> bytes:
@@ -171,6 +184,42 @@ def test_body_mutations_behind_a_valid_crc(packet, mutations, fix_length) -> Non
     check(seal(bytes(data)))
 
 
+@FUZZ
+@given(
+    packet=st.sampled_from(PQ_PACKETS),
+    mutations=st.lists(MUTATION, min_size=1, max_size=4),
+    fix_length=st.booleans(),
+    header=st.sampled_from([{}, {}, {"qid": 6}, {"qid": 3}, {"cb": 3}, {"cb": 5}, {"d": 24}]),
+)
+def test_pq_packet_mutations_behind_a_valid_crc(packet, mutations, fix_length, header) -> None:
+    """PQ packets: code bytes, shapes, the fingerprint, the codebook id and the quantizer id
+    mutated, CRC fixed; decode returns a sane Packet or raises DecodeError, nothing else."""
+    data = bytearray(reseal(packet, **header)[:-4])
+    for kind, position, value in mutations:
+        position = HEADER.size + position % max(1, len(data) - HEADER.size)
+        if kind == "flip":
+            data[position % len(data)] ^= 1 << (value % 8)
+        elif kind == "set":
+            data[position % len(data)] = value
+        elif kind == "insert":
+            data.insert(position, value)
+        elif len(data) > HEADER.size:
+            del data[position % len(data)]
+    if fix_length:
+        struct.pack_into("<I", data, 30, len(data) - HEADER.size)
+    data = seal(bytes(data))
+    packet = check(data)
+    if packet is not None and packet.quantizer == "pq":  # the features are the codes' centroids
+        feat = msgpack.unpackb(data[HEADER.size : -4])["feat"]
+        codes = np.frombuffer(feat["data"], np.uint8).reshape(feat["shape"])
+        expected = normalize(PQ.reconstruct(codes))
+        np.testing.assert_allclose(packet.graph.features, expected, rtol=1e-6, atol=1e-7)
+
+
+def normalize(x: np.ndarray) -> np.ndarray:
+    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-30)
+
+
 # --- hand-crafted bodies under a valid CRC -------------------------------------------------
 
 
@@ -225,6 +274,25 @@ def field(key: str, **changes) -> dict:
 
 
 NAN = np.array([np.nan, 1, 1, 1] * 2, "<f4").tobytes()
+
+
+def pq_body(n: int = 2, codes: bytes | None = None, cb: int = PQ.fingerprint, **changes) -> dict:
+    """A valid PQ body for codebook PQ (id 4, D = 12, m = 6), with entries replaced."""
+    body = {
+        "pos": array("<i2", [n, 3]),
+        "cls": array("|u1", [n]),
+        "conf": array("|u1", [n]),
+        "feat": array("|u1", [n, 6], codes),
+        "cb": cb,
+    }
+    body.update(changes)
+    return {key: value for key, value in body.items() if value is not None}
+
+
+def pq_packet(body: dict, **header) -> bytes:
+    return crafted(body, **{"qid": 7, "cb": 4, "d": 12, **header})
+
+
 CASES = {
     "good": (crafted(good_body()), None),
     "not a map": (crafted([1, 2, 3]), "body must be a map"),
@@ -342,6 +410,23 @@ CASES = {
         ),
         "fingerprint mismatch",
     ),
+    "pq good": (pq_packet(pq_body()), None),
+    "pq unknown codebook": (pq_packet(pq_body(), cb=77), "unknown codebook 77"),
+    "pq no codebook id": (pq_packet(pq_body(), cb=0), "unknown codebook 0"),
+    "pq names a pca codebook": (pq_packet(pq_body(), cb=3), "is a pca codebook, packet says pq"),
+    "pca names a pq codebook": (crafted(good_body(), qid=6, cb=4, d=12), "is a pq codebook"),
+    "pq codebook dim": (pq_packet(pq_body(), d=13), "has D=12"),
+    "pq fingerprint": (pq_packet(pq_body(cb=PQ.fingerprint ^ 1)), "fingerprint mismatch"),
+    "pq cb missing": (pq_packet(pq_body(cb=None)), "body keys"),
+    "pq cb negative": (pq_packet(pq_body(cb=-1)), "'cb'"),
+    "pq cb as str": (pq_packet(pq_body(cb="x")), "'cb'"),
+    "pq extra scale": (pq_packet(pq_body(scale=array("<f4", [2]))), "body keys"),
+    "pq code out of range": (pq_packet(pq_body(codes=bytes([0] * 11 + [40]))), "out of range"),
+    "pq code 255": (pq_packet(pq_body(codes=bytes([255] * 12))), "out of range"),
+    "pq feat int8": (pq_packet(pq_body(feat=array("|i1", [2, 6]))), "bad dtype"),
+    "pq feat shape": (pq_packet(pq_body(feat=array("|u1", [2, 12]))), "does not match header"),
+    "pq feat short": (pq_packet(pq_body(feat=array("|u1", [2, 6], b"\0" * 11))), "data bytes"),
+    "pq empty": (pq_packet(pq_body(n=0), n=0), None),
     "truncated header": (b"NOPG\x01\x00", "truncated"),
     "length beyond data": (crafted(good_body())[:-1], "truncated"),
 }

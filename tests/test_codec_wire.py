@@ -11,13 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from codec import QUANTIZERS, decode, encode, encoded_size, fit_pca_codebook
+from codec import QUANTIZERS, decode, encode, encoded_size, fit_pca_codebook, fit_pq_codebook
 from nope.graph import ObservationGraph
 
 # --- a decoder written from docs/wire-format.md alone (no codec import) ---------------------
 
 DOC_HEADER = "<4sBHIIQBHHHI"  # the header table of the page
-DOC_QUANTIZERS = {1: "float32", 2: "float16", 3: "int8", 4: "int4", 5: "sign", 6: "pca"}
+DOC_QUANTIZERS = {1: "float32", 2: "float16", 3: "int8", 4: "int4", 5: "sign", 6: "pca", 7: "pq"}
 
 
 def doc_decode(data: bytes, codebooks: dict | None = None) -> dict:
@@ -51,6 +51,12 @@ def doc_decode(data: bytes, codebooks: dict | None = None) -> dict:
     if quantizer == "pca":
         mean, basis, inner = codebooks[cbid]
         features = mean + scalar_dequantize(inner, len(basis)) @ basis
+    elif quantizer == "pq":
+        centroids = codebooks[cbid]  # [m x K x D/m]
+        codes = array("feat")  # [N x m] uint8
+        assert codes.shape == (n, len(centroids)) and "scale" not in body
+        parts = [centroids[j][codes[:, j]] for j in range(len(centroids))]  # each [N x D/m]
+        features = np.concatenate(parts, axis=1).reshape(n, d).astype(np.float64)
     else:
         features = scalar_dequantize(quantizer, d)
     if quantizer not in ("float32", "sign"):
@@ -79,13 +85,17 @@ def graph_for_test(seed: int, n: int = 30, d: int = 384) -> ObservationGraph:
     return ObservationGraph(positions, features, rng.integers(0, 300, n), rng.uniform(0, 1, n))
 
 
-@pytest.mark.parametrize("quantizer", ["float32", "float16", "int8", "int4", "sign", "pca"])
+@pytest.mark.parametrize("quantizer", ["float32", "float16", "int8", "int4", "sign", "pca", "pq"])
 def test_independent_decoder_reads_codec_packets(quantizer: str) -> None:
     graph = graph_for_test(1, d=48)
-    codebook = fit_pca_codebook(graph_for_test(2, n=200, d=48).features, 12, 9, "int4")
-    data = encode(graph, quantizer=quantizer, codebook=codebook, sender_id=5, seq=6, timestamp_ns=7)
-    ours = doc_decode(data, {9: (codebook.mean, codebook.basis, codebook.inner)})
-    theirs = decode(data, codebooks={9: codebook})
+    training = graph_for_test(2, n=300, d=48).features
+    codebook = fit_pca_codebook(training, 12, 9, "int4")
+    pq = fit_pq_codebook(training, 12, 10, iterations=3)
+    data = encode(
+        graph, quantizer=quantizer, codebook=[codebook, pq], sender_id=5, seq=6, timestamp_ns=7
+    )
+    ours = doc_decode(data, {9: (codebook.mean, codebook.basis, codebook.inner), 10: pq.centroids})
+    theirs = decode(data, codebooks={9: codebook, 10: pq})
     assert (ours["sender"], ours["seq"], ours["timestamp"]) == (5, 6, 7)
     np.testing.assert_allclose(ours["positions"], graph.positions, atol=0.0051)
     np.testing.assert_array_equal(ours["class_ids"], graph.class_ids)  # 0..299: uint16 path
@@ -135,7 +145,7 @@ def test_header_byte_offsets_match_the_page() -> None:
 @given(
     n=st.integers(0, 300),
     d=st.sampled_from([1, 3, 16, 100, 255, 256, 384, 1000]),
-    quantizer=st.sampled_from([q for q in QUANTIZERS if q != "pca"]),
+    quantizer=st.sampled_from([q for q in QUANTIZERS if q not in ("pca", "pq")]),
     wide=st.booleans(),
     seed=st.integers(0, 1000),
 )
@@ -149,3 +159,37 @@ def test_size_arithmetic_matches_msgpack(n, d, quantizer, wide, seed) -> None:
     budget = encoded_size(graph, quantizer) - 1
     if n and budget >= 200:
         assert len(encode(graph, quantizer=quantizer, budget=budget)) <= budget
+
+
+def test_pq_body_layout_and_fingerprint_match_the_page() -> None:
+    graph = graph_for_test(5, n=7, d=12)
+    pq = fit_pq_codebook(graph_for_test(6, n=50, d=12).features, 3, 0x0102, centroids=20)
+    data = encode(graph, quantizer="pq", codebook=pq)
+    assert data[23] == 7 and struct.unpack_from("<H", data, 24)[0] == 0x0102
+    body = msgpack.unpackb(data[34:-4])
+    assert list(body) == ["pos", "cls", "conf", "feat", "cb"]
+    assert (body["feat"]["dtype"], body["feat"]["shape"]) == ("|u1", [7, 3])
+    # the fingerprint formula of section 6, from the centroids alone
+    crc = zlib.crc32(struct.pack("<H", 0x0102) + b"pq" + struct.pack("<HHH", 3, 20, 4))
+    crc = zlib.crc32(pq.centroids.astype("<f4").tobytes(), crc)
+    assert body["cb"] == crc == pq.fingerprint
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@given(n=st.integers(0, 300), m=st.sampled_from([1, 2, 8, 16, 48, 96, 384]), wide=st.booleans())
+def test_pq_size_arithmetic_matches_msgpack(n, m, wide) -> None:
+    graph = graph_for_test(n + m, n=n, d=384)
+    if wide and n:
+        graph.positions[0, 0] = 400.0
+        graph.class_ids[-1] = 1000
+    pq = PQ_BY_M[m]
+    assert len(encode(graph, quantizer="pq", codebook=pq)) == encoded_size(graph, "pq", pq)
+    budget = encoded_size(graph, "pq", pq) - 1
+    if n and budget >= 220:
+        assert len(encode(graph, quantizer="pq", codebook=pq, budget=budget)) <= budget
+
+
+PQ_BY_M = {
+    m: fit_pq_codebook(graph_for_test(m, n=40, d=384).features, m, m, iterations=1, centroids=16)
+    for m in (1, 2, 8, 16, 48, 96, 384)
+}
