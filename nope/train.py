@@ -209,7 +209,7 @@ def train(
             schedule.step()
             for key in sums:
                 sums[key] += float(losses[key].detach()) if key in losses else 0.0
-            bar.set_postfix(loss=f"{float(losses['total']):.3f}")
+            bar.set_postfix(loss=f"{losses['total'].item():.3f}")
         val = (
             quick_validation(model, val_pairs)
             if val_pairs
@@ -277,3 +277,20 @@ def export(state: dict[str, Any], path: str | Path) -> int:
     slim["model"] = {k: v.half() if v.is_floating_point() else v for k, v in state["model"].items()}
     save_checkpoint(Path(path), slim)
     return Path(path).stat().st_size
+
+
+def tune_threshold(state: dict[str, Any], data_dir: str | Path, config: TrainConfig) -> dict:
+    """Choose tau on the held-out training towns' pairs (never the test split): the
+    threshold with the best correspondence F1. Returns the sweep; updates the state."""
+    from nope.evaluate import threshold_sweep
+
+    dataset = Dataset(data_dir, "train")
+    count = len(dataset) if config.max_pairs is None else min(config.max_pairs, len(dataset))
+    held_out = min(config.validation_pairs, count // 5)
+    pairs = [dataset[k] for k in range(count - held_out, count)]
+    model = model_from_checkpoint(state)
+    sweep = threshold_sweep(model, pairs, thresholds=np.round(np.arange(0.05, 1.0, 0.025), 3))
+    best = max(sweep, key=lambda row: row["f1"])
+    state["model_conf"] = {**state["model_conf"], "match_threshold": best["threshold"]}
+    state["validation_sweep"] = sweep
+    return best

@@ -140,7 +140,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from nope.dataset import Dataset
-    from nope.train import TrainConfig, train
+    from nope.train import TrainConfig, export, train, tune_threshold
     from v2x.over_codec import codebook_to_state, fit_codebook, training_augment
 
     config = TrainConfig(
@@ -158,10 +158,17 @@ def cmd_train(args: argparse.Namespace) -> int:
         extras["codebook"] = codebook_to_state(book)
         augment = training_augment(book)
     try:
-        train(args.data, args.out, config, augment=augment, extras=extras)
+        state = train(args.data, args.out, config, augment=augment, extras=extras)
     except (FileNotFoundError, ValueError) as error:
         raise CommandError(str(error)) from None
     print(f"checkpoint: {args.out} (epoch log: {args.out}.log.jsonl)")
+    if args.export:
+        best = tune_threshold(state, args.data, config)
+        size = export(state, args.export)
+        print(
+            f"exported {args.export} ({size / 1e6:.1f} MB), tau {best['threshold']} chosen on "
+            f"held-out training towns (F1 {best['f1']:.3f})"
+        )
     return 0
 
 
@@ -280,6 +287,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-pairs", type=positive_int, help="train on the first pairs only")
     p.add_argument("--time-limit", type=float, help="minutes; stop after the epoch past it")
     p.add_argument("--threads", type=positive_int, help="torch threads")
+    p.add_argument(
+        "--export",
+        help="also write a small inference checkpoint here, with tau "
+        "tuned on held-out training towns (nope/assets/nope-default.pt ships)",
+    )
     p.add_argument(
         "--no-codec",
         action="store_true",
