@@ -6,8 +6,13 @@ import cv2
 
 
 def v2x(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "v2x", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "v2x", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
 
 
 def test_help_lists_the_commands():

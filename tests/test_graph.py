@@ -6,12 +6,14 @@ from nope.graph import ObservationGraph, delaunay_edges
 
 def graph(positions):
     n = len(positions)
-    return ObservationGraph(np.asarray(positions, float).reshape(-1, 3), np.ones((n, 4)) / 2,
-                            np.zeros(n), np.ones(n))
+    return ObservationGraph(
+        np.asarray(positions, float).reshape(-1, 3), np.ones((n, 4)) / 2, np.zeros(n), np.ones(n)
+    )
 
 
-@pytest.mark.parametrize("n, expected", [(0, []), (1, []), (2, [[0, 1]]),
-                                         (3, [[0, 1], [0, 2], [1, 2]])])
+@pytest.mark.parametrize(
+    "n, expected", [(0, []), (1, []), (2, [[0, 1]]), (3, [[0, 1], [0, 2], [1, 2]])]
+)
 def test_small_graphs(n, expected):
     points = np.array([[0, 0, 0], [10, 0, 1], [0, 10, 2]], float)[:n]
     assert delaunay_edges(points).tolist() == expected
@@ -65,8 +67,9 @@ def test_inconsistent_arrays_are_rejected_by_name():
     with pytest.raises(ValueError, match="disagree on N"):
         ObservationGraph(np.zeros((3, 3)), np.zeros((2, 8)), np.zeros(3), np.zeros(3))
     with pytest.raises(ValueError, match="edge index out of range"):
-        ObservationGraph(np.zeros((2, 3)), np.zeros((2, 8)), np.zeros(2), np.zeros(2),
-                         edges=[[0, 2]])
+        ObservationGraph(
+            np.zeros((2, 3)), np.zeros((2, 8)), np.zeros(2), np.zeros(2), edges=[[0, 2]]
+        )
 
 
 def test_empty_graph():

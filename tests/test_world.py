@@ -30,8 +30,9 @@ def test_camera_intrinsics_match_the_configured_view():
     assert (world.camera.width, world.camera.height) == (1280, 720)
     assert 2 * np.degrees(np.arctan(k[0, 2] / k[0, 0])) == pytest.approx(config.hfov_deg)
     # a point straight ahead at camera height lands on the principal point
-    assert world.camera.project(np.array([10.0, 0.0, config.camera_height_m])) == \
-        pytest.approx([640, 360])
+    assert world.camera.project(np.array([10.0, 0.0, config.camera_height_m])) == pytest.approx(
+        [640, 360]
+    )
     # +y is left in the vehicle frame, so it lands left of the image centre
     assert world.camera.project(np.array([10.0, 2.0, config.camera_height_m]))[0] < 640
 
@@ -44,8 +45,10 @@ def test_true_correspondences_land_on_each_other_under_the_relative_pose(small_d
         shard, local = Dataset(small_dataset, "train").locate(pair_index)
         arrays = Dataset(small_dataset, "train").shard(shard).arrays
         ego_view, mate_view = arrays["pair_views"][local]
-        rows = [slice(arrays["view_offsets"][v], arrays["view_offsets"][v + 1])
-                for v in (ego_view, mate_view)]
+        rows = [
+            slice(arrays["view_offsets"][v], arrays["view_offsets"][v + 1])
+            for v in (ego_view, mate_view)
+        ]
         truth = [arrays["true_positions"][r] for r in rows]
         for i, j in pair.correspondences():
             moved_true = transform_points(pair.relative_pose, truth[1][j][None])[0]
@@ -123,8 +126,15 @@ def test_detector_misses_more_far_away_and_reports_false_positives():
     for _ in range(5):
         for v in range(world.num_connected):
             xy, yaw = world.vehicle_state(v)
-            index, _, _ = visible_objects(world.objects(), xy, yaw, world.camera, config,
-                                          world.town.buildings, world.vehicle_object_id(v))
+            index, _, _ = visible_objects(
+                world.objects(),
+                xy,
+                yaw,
+                world.camera,
+                config,
+                world.town.buildings,
+                world.vehicle_object_id(v),
+            )
             obs = world.observe(v)
             distance = np.linalg.norm(world.objects().centres[index, :2] - xy, axis=1)
             seen = np.isin(world.objects().ids[index], obs.object_ids)

@@ -17,6 +17,8 @@ BENCHMARKS = {
     "codec": "bench.codec_bench",
     "fuzz": "bench.fuzz_codec",
     "compare": "bench.compare",
+    "emulator": "bench.emulator_bench",
+    "netns": "bench.netns_bench",
     "packets": "bench.packet_size",
     "rate-distortion": "bench.rate_distortion",
     "sweep": "bench.emulation_sweep",
@@ -312,6 +314,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-pairs", type=positive_int, help="evaluate the first pairs only")
     p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
     p.set_defaults(run=cmd_evaluate)
+
+    from v2x.emulate import register as register_emulator
+
+    register_emulator(sub)  # `emulate` and `router`
 
     p = sub.add_parser("bench", help="run a benchmark from bench/")
     p.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")

@@ -1,0 +1,370 @@
+"""The emulator: ground-truth plumbing, the report, and whole runs as real processes.
+
+The runs start `python -m v2x.emulate emulate ...` in a process group of its own, so a test
+can send Ctrl-C to it as a terminal would (to the whole group), and can check afterwards
+that no process of the run is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import codec
+from nope.graph import ObservationGraph
+from v2x.ego import ground_truth, snapshot
+from v2x.emulate import EmulateOptions, Report, main, max_window_bytes, parts_dir_for
+from v2x.shaper import DEFAULT_DEPTH_BYTES, on_air_size
+from v2x.transport import free_endpoint, open_session, run_router
+from v2x.world import World
+
+SEED = 2  # in this town vehicles 0, 1 and 2 see common objects nearly all the time
+RUN_TIMEOUT_S = 120
+
+
+# ------------------------------------------------------------------ no processes
+
+
+def test_snapshot_detects_like_a_fresh_world():
+    world = World(None, SEED)
+    world.step(20)
+    frozen = snapshot(world)
+    world.step(7)  # the original moves on; the snapshot must not
+    fresh = World(None, SEED)
+    fresh.step(20)
+    assert frozen.step_index == 20
+    for vehicle in range(5):
+        a, b = frozen.detect(vehicle), fresh.detect(vehicle)
+        np.testing.assert_array_equal(a.ids, b.ids)
+        np.testing.assert_array_equal(frozen.vehicle_pose(vehicle), fresh.vehicle_pose(vehicle))
+
+
+def test_ground_truth_follows_the_nodes_the_codec_kept():
+    world = World(None, SEED)
+    world.step(10)
+    own, mate = world.observe(0), world.observe(1)
+    data = codec.encode(mate.graph, budget=1200, sender_id=1, timestamp_ns=10 * 10**8)
+    packet = codec.decode(data)
+    assert packet.dropped  # the budget forces the codec to drop nodes
+    truth = ground_truth(snapshot(world), own, 1, packet, max_nodes=128)
+    assert truth is not None
+    kept_ids = mate.object_ids[packet.node_index]
+    for i, j in truth.matches:
+        assert own.object_ids[i] == kept_ids[j] >= 0
+    expected = {(i, j) for i in range(len(own.object_ids)) for j in range(len(kept_ids))}
+    expected = {(i, j) for i, j in expected if own.object_ids[i] == kept_ids[j] >= 0}
+    assert {tuple(m) for m in truth.matches.tolist()} == expected
+    assert truth.overlap == bool(expected)
+    # A packet of another world (node count differs) is refused, not scored wrongly.
+    other = codec.decode(codec.encode(mate.graph.subgraph(np.arange(2)), sender_id=1))
+    assert ground_truth(snapshot(world), own, 1, other, max_nodes=128) is None
+
+
+def test_max_window_bytes():
+    assert max_window_bytes([0.0, 0.5, 0.99, 1.0, 1.5], [1, 2, 3, 4, 5], 1.0) == 12  # 0.5..1.5
+    assert max_window_bytes([], [], 1.0) == 0
+
+
+def test_report_counts_events():
+    report = Report(EmulateOptions(vehicles=2, duration_s=2.0), "r")
+    events = [
+        {"proc": "vehicle-1", "event": "sent", "t": 0.1, "vehicle": 1, "bytes": 100,
+         "lateness_s": 0.002},
+        {"proc": "channel", "event": "offered", "t": 0.1, "sender": "1", "bytes": 100},
+        {"proc": "channel", "event": "delivered", "t": 0.2, "sender": "1", "bytes": 100,
+         "departure": 0.19},
+        {"proc": "ego-0", "event": "arrival", "t": 0.2, "t_arrival": 0.2, "ego": 0,
+         "sender": "1", "capture": 0.1, "bytes": 100},
+        {"proc": "ego-0", "event": "decode_error", "t": 0.3, "t_arrival": 0.3, "ego": 0,
+         "sender": "9", "bytes": 5},
+        {"proc": "ego-0", "event": "pair", "t": 0.3, "ego": 0, "mate": 1, "overlap": True,
+         "overlap_true": True, "tp": 3, "fp": 1, "fn": 0, "pe_m": 1.5, "re_deg": 2.0},
+        {"proc": "ego-0", "event": "leave", "t": 1.0, "ego": 0, "vehicle": "1"},
+        {"proc": "ego-0", "event": "leave", "t": 2.0, "ego": 0, "vehicle": "0"},  # run end
+    ]  # fmt: skip
+    for e in events:
+        report.add(e)
+    r = report.build(interrupted=False, seconds=3.0)
+    assert r["vehicles"]["1"]["sent"] == r["vehicles"]["1"]["delivered"] == 1
+    assert r["drops"]["decode"] == 1
+    assert r["latency_ms"]["p50"] == pytest.approx(100.0)
+    assert r["ego"]["pairs"] == 1 and r["ego"]["f1"] == pytest.approx(6 / 7)
+    assert r["ego"]["pe_median_m"] == 1.5
+    assert [x["vehicle"] for x in r["membership"]["left"]] == ["1"]
+    assert r["channel"]["received_bytes"] == 105
+
+
+@pytest.mark.parametrize(
+    "flags",
+    [
+        ["--budget", "foo"],
+        ["--vehicles", "0"],
+        ["--rate-mbps", "-1"],
+        ["--duration", "0"],
+        ["--mode", "broadcast"],
+        ["--run", "a/b"],
+    ],
+)
+def test_bad_flags_are_argparse_errors(flags, capsys):
+    with pytest.raises(SystemExit) as done:
+        main(["emulate", *flags])
+    assert done.value.code == 2
+    assert "error" in capsys.readouterr().err
+
+
+def test_too_many_vehicles_is_an_error(capsys):
+    assert main(["emulate", "--vehicles", "30"]) == 2
+    assert "connected vehicles" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ real runs
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    """An untrained NOPE saved in nope.train's checkpoint format."""
+    from nope.model import NOPE
+    from nope.train import CHECKPOINT_FORMAT, save_checkpoint
+
+    model = NOPE()
+    path = tmp_path_factory.mktemp("model") / "untrained.pt"
+    save_checkpoint(
+        path,
+        {
+            "format": CHECKPOINT_FORMAT,
+            "model_conf": model.conf.__dict__,
+            "model": model.state_dict(),
+        },
+    )
+    return path
+
+
+class Run:
+    """`python -m v2x.emulate emulate ...` in its own process group."""
+
+    def __init__(self, tmp_path: Path, flags: list[str]):
+        self.report_path = tmp_path / "report.json"
+        self.events_path = tmp_path / "events.jsonl"
+        argv = [sys.executable, "-m", "v2x.emulate", "emulate", *flags]
+        argv += ["--report", str(self.report_path), "--events", str(self.events_path)]
+        self.process = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,  # its own group: Ctrl-C to it, and cleanup, by group
+        )
+        self.group = self.process.pid
+        self.output = ""
+
+    def orchestrator_events(self) -> list[dict[str, Any]]:
+        path = parts_dir_for(str(self.events_path)) / "orchestrator.jsonl"
+        if not path.exists():
+            return []
+        lines = path.read_text().splitlines()
+        return [json.loads(line) for line in lines if line.endswith("}")]
+
+    def wait_for_event(self, kind: str, timeout: float = 60.0) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for e in self.orchestrator_events():
+                if e["event"] == kind:
+                    return e
+            assert self.process.poll() is None, "the run ended early"
+            time.sleep(0.05)
+        raise AssertionError(f"no {kind!r} event after {timeout} s")
+
+    def pid_of(self, name: str) -> int:
+        return next(
+            e["pid"]
+            for e in self.orchestrator_events()
+            if e["event"] == "spawn" and e["name"] == name
+        )
+
+    def finish(self) -> tuple[int, dict[str, Any]]:
+        self.output, _ = self.process.communicate(timeout=RUN_TIMEOUT_S)
+        return self.process.returncode, json.loads(self.report_path.read_text())
+
+    def events(self) -> list[dict[str, Any]]:
+        return [json.loads(line) for line in self.events_path.read_text().splitlines()]
+
+    def group_is_empty(self, timeout: float = 5.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(self.group, 0)
+            except ProcessLookupError:
+                return True
+            time.sleep(0.05)
+        return False
+
+    def cleanup(self) -> None:
+        """Whatever happened, no process of the run outlives the test."""
+        try:
+            os.killpg(self.group, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        if self.process.poll() is None:
+            self.process.wait(timeout=10)
+
+
+@pytest.fixture
+def start_run(tmp_path) -> Iterator:
+    runs: list[Run] = []
+
+    def start(flags: list[str]) -> Run:
+        run = Run(tmp_path, flags)
+        runs.append(run)
+        return run
+
+    yield start
+    for run in runs:
+        run.cleanup()
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    endpoint = free_endpoint()
+    stop = threading.Event()
+    thread = threading.Thread(target=run_router, args=([endpoint], stop))
+    thread.start()
+    yield endpoint
+    stop.set()
+    thread.join(timeout=10)
+
+
+def windows_on_air(events: list[dict[str, Any]], window: float) -> int:
+    delivered = [e for e in events if e["proc"] == "channel" and e["event"] == "delivered"]
+    sizes = [on_air_size(e["bytes"]) for e in delivered]
+    return max_window_bytes([e["departure"] for e in delivered], sizes, window)
+
+
+def lag_spread(events: list[dict[str, Any]]) -> float:
+    """Largest minus smallest (arrival at ego 0 - delivery by the model), in seconds.
+
+    Zenoh keeps each key's packets in order, so the n-th arrival from a sender is the n-th
+    packet the channel delivered of it.
+    """
+    delivered: dict[str, list[float]] = {}
+    arrived: dict[str, list[float]] = {}
+    for e in events:
+        if e["proc"] == "channel" and e["event"] == "delivered":
+            delivered.setdefault(e["sender"], []).append(e["delivered"])
+        elif e["proc"] == "ego-0" and e["event"] == "arrival":
+            arrived.setdefault(e["sender"], []).append(e["t_arrival"])
+    lags = [a - d for s in arrived for a, d in zip(arrived[s], delivered.get(s, []))]
+    return max(lags) - min(lags)
+
+
+def test_overloaded_run_stays_under_the_cap(start_run, checkpoint):
+    rate_bps = 0.5e6
+    # Three vehicles at 10 Hz with up to 6 kB each offer about twice the 62.5 kB/s.
+    run = start_run(
+        ["--vehicles", "3", "--duration", "4", "--rate-mbps", "0.5", "--budget", "6000",
+         "--queue-kb", "32", "--seed", str(SEED), "--checkpoint", str(checkpoint)]
+    )  # fmt: skip
+    status, report = run.finish()
+    assert status == 0, run.output
+    assert run.group_is_empty()
+    channel, drops = report["channel"], report["drops"]
+    assert channel["offered_bytes"] > 1.5 * rate_bps / 8 * 4  # really overloaded
+    assert drops["queue"] > 0
+    # Whole packets are counted at their last frame's departure, whose earlier frames may
+    # have left before the window: the burst is the bucket depth plus one packet.
+    events = run.events()
+    largest = max(on_air_size(e["bytes"]) for e in events if e["event"] == "delivered")
+    burst = DEFAULT_DEPTH_BYTES + largest
+    for window in (0.25, 1.0):  # the radio model: exact, from the channel's departure times
+        assert windows_on_air(events, window) <= rate_bps / 8 * window + burst
+    # At the receiver, a packet arrives some lag after the model delivered it (the
+    # channel's publish lag plus the Zenoh hops). Arrivals in any window of w seconds come
+    # from deliveries in a window of w + (largest lag - smallest lag), so that is the bound;
+    # the lags are measured, as they grow when the machine is busy.
+    spread = lag_spread(events)
+    assert spread < 0.5  # the transport itself must not hold packets back for long
+    cap_bps = rate_bps * (1 + spread) + 8 * burst
+    assert channel["max_window_throughput_bps"] <= cap_bps
+    assert channel["throughput_bps"] > 0.6 * rate_bps  # the link was kept busy
+    # Every packet the ego received decoded, and it scored pairs against ground truth.
+    ego = report["ego"]["per_ego"]["0"]
+    assert drops["decode"] == 0 and ego["decode_errors"] == 0
+    assert ego["received"] == ego["decoded"] > 0
+    assert report["ego"]["pairs"] > 0
+    assert report["ego"]["overlap_accuracy"] is not None
+    assert report["latency_ms"]["p50"] > 0 and report["age_of_information_ms"]["p50"] > 0
+    assert set(report["vehicles"]) == {"0", "1", "2"}
+    assert all(v["sent"] >= 30 for v in report["vehicles"].values())  # of 40 steps in 4 s
+    assert report["membership"]["left"] == []
+    assert all(p["exitcode"] == 0 for p in report["processes"].values())
+    assert "F1" in run.output and "drops" in run.output  # progress lines and the summary
+
+
+def test_killed_vehicle_and_garbage(start_run, checkpoint, router):
+    run_id = f"kill{os.getpid()}"
+    run = start_run(
+        ["--vehicles", "3", "--duration", "5", "--seed", str(SEED), "--checkpoint",
+         str(checkpoint), "--connect", router, "--run", run_id]
+    )  # fmt: skip
+    go = run.wait_for_event("go")
+    session = open_session("client", connect=[router])
+    try:
+        time.sleep(max(0.0, go["epoch_wall"] + 1.5 - time.time()))
+        os.kill(run.pid_of("vehicle-1"), signal.SIGKILL)
+        killed_at = time.time() - go["epoch_wall"]
+        # Garbage on the delivery keys, as if the channel had forwarded a corrupt packet.
+        for k, payload in enumerate([b"", b"junk", b"NOPG" + bytes(60), os.urandom(300)]):
+            session.put(f"v2x/{run_id}/rx/{7 + k}", payload)
+        session.put(f"v2x/{run_id}/rx/2", codec.encode(World(None, 0).observe(2).graph)[:-1])
+        # Well-formed packets the ego cannot use: another model's feature width, and a
+        # vehicle the world does not have. Skipped and counted, not fatal either.
+        graph = World(None, SEED).observe(2).graph
+        narrow = ObservationGraph(
+            graph.positions, graph.features[:, :8], graph.class_ids, graph.confidences
+        )
+        session.put(f"v2x/{run_id}/rx/5", codec.encode(narrow, sender_id=5))
+        session.put(f"v2x/{run_id}/rx/30", codec.encode(graph, sender_id=30))
+        status, report = run.finish()
+    finally:
+        session.close()
+    assert status == 0, run.output
+    assert run.group_is_empty()
+    assert [x["vehicle"] for x in report["membership"]["left"]] == ["1"]
+    assert report["processes"]["vehicle-1"]["exitcode"] == -signal.SIGKILL
+    assert report["drops"]["decode"] == 5  # counted, never fatal
+    skipped = report["ego"]["skipped_pairs"]
+    assert skipped["feature_dim"] == 1 and skipped["unknown_vehicle"] == 1
+    # The others and the ego went on after the kill.
+    late = [e for e in run.events() if e.get("t", 0) > killed_at + 1.0]
+    assert {e["vehicle"] for e in late if e["event"] == "sent"} == {0, 2}
+    assert any(e["event"] == "pair" for e in late)
+    assert report["vehicles"]["0"]["sent"] >= 40  # of 50, allowing for a busy machine
+
+
+def test_ctrl_c_stops_everything_and_reports(start_run, checkpoint):
+    run = start_run(
+        ["--vehicles", "2", "--duration", "30", "--seed", str(SEED), "--checkpoint",
+         str(checkpoint)]
+    )  # fmt: skip
+    go = run.wait_for_event("go")
+    time.sleep(max(0.0, go["epoch_wall"] + 2.0 - time.time()))
+    os.killpg(run.group, signal.SIGINT)  # what a terminal does on Ctrl-C
+    status, report = run.finish()
+    assert status == 130, run.output
+    assert run.group_is_empty()
+    assert report["run"]["interrupted"] is True
+    assert 1.5 < report["run"]["seconds"] < 10
+    assert report["vehicles"]["0"]["sent"] >= 15 and report["ego"]["pairs"] > 0
+    assert run.events()[-1]["event"] in ("stop", "stats", "exit")  # the log is complete
+    kinds = {e["event"] for e in run.events()}
+    assert {"vehicle_stop", "ego_stop", "stats", "stop"} <= kinds

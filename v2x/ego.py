@@ -1,0 +1,647 @@
+"""The ego process: receives teammates' packets from the channel, runs NOPE, scores it.
+
+    v2x/<run>/rx/** --decode--> pair with the ego's own observation at the capture step
+                    --NOPE (inference worker, batched)--> score against ground truth --> log
+
+The ego is connected vehicle k. It steps its own copy of the world in lockstep with real
+time (the vehicles' schedule) and keeps, for the last `history_steps` steps, its own
+observation and a frozen snapshot of the world (`snapshot`). A packet says when it was
+captured (`v2x.vehicle.step_of`), so the ego pairs it with its own observation of that same
+step, and the snapshot of that step gives the ground truth:
+
+- the teammate's true object ids come from `snapshot.detect(teammate)`, the same seeded
+  detections the teammate made, in the same order; `packet.node_index` maps the nodes the
+  codec kept back to them;
+- a true match is an (ego node, teammate node) pair with the same object id (false
+  positives have id -1 and match nothing); a pair overlaps when it has a true match, over
+  the nodes the model actually sees;
+- the true relative pose is the teammate's pose in the ego's frame, from
+  `vehicle_pose` of both at that step.
+
+Two processes. NOPE runs in an inference worker (`InferenceWorker`), a process of its own
+at a lower priority that receives batches of graph pairs through a pipe and answers with
+the predictions. The ego process itself only does short work at the normal priority:
+stamping and decoding arrivals, stepping its world, ground truth, bookkeeping. Why: a
+Python thread that runs inference holds the interpreter lock most of the time, and when
+the operating system leaves it waiting for a core (a busy machine, or the vehicles' burst
+of work at every step), Zenoh's callback thread cannot even stamp an arrival; measured
+latencies then grew by up to 1.5 s. The worker also keeps torch out of the ego process.
+
+Inference keeps up by batching and by dropping what it cannot do. One batch is out at a
+time, the ego goes on receiving meanwhile; at most one packet per teammate waits (the
+newest: an older one still waiting is counted as a skipped pair, "superseded"); the next
+batch takes the oldest waiting pairs, as many as the worker does in about `batch_s` at its
+measured cost per pair (1 to `max_batch`): full batches when it is fast, and results that
+are still fresh when it is starved of CPU.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import multiprocessing as mp
+import os
+import queue
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from codec import DecodeError, Packet, decode
+from nope.geometry import rotation_error_deg, translation_error
+from nope.graph import ObservationGraph
+from nope.metrics import MatchCounts
+from nope.pose import relative_pose
+from v2x.transport import alive_all, open_session, rx_all, vehicle_of
+from v2x.vehicle import (
+    Control,
+    EventLog,
+    RunClock,
+    SharedFlag,
+    child_setup,
+    is_vehicle_id,
+    parent_alive,
+    step_of,
+    wait_for_go,
+)
+from v2x.world import Observation, World, WorldConfig
+
+WORKER_START_TIMEOUT_S = 120.0  # loading torch and the model, on a busy machine
+RESULT_WAIT_AT_STOP_S = 2.0  # the batch still out when the run ends may finish this long
+
+
+@dataclass
+class EgoConfig:
+    run: str
+    vehicle: int  # the ego is this connected vehicle
+    connect: list[str]  # router endpoints
+    world: WorldConfig
+    seed: int
+    duration_s: float  # the vehicles capture steps before this run time
+    end_s: float  # the ego listens until this run time (duration plus a grace period)
+    checkpoint: str | None = None  # None: the shipped default model
+    log_path: str | None = None
+    history_steps: int = 50  # own observations kept: 5 s at 10 Hz, far beyond any latency
+    max_batch: int = 16
+    batch_s: float = 0.2  # aim of a batch's inference time
+    threads: int = 1  # torch threads of the worker; the cores are shared with the vehicles
+    # Niceness of the inference worker: the vehicles and the channel must keep real time,
+    # while inference is the elastic load (it skips the pairs it has no time for), so on a
+    # busy machine the worker yields the cores to them.
+    nice: int = 5
+
+
+def snapshot(world: World) -> World:
+    """A frozen copy of the world at its current step, for `detect` and `vehicle_pose` later.
+
+    World caches the objects and the vehicle poses of the current step (both freshly built
+    arrays) until the next step(); a shallow copy taken with those caches filled keeps
+    them, and its step index, while the original moves on. Never step a snapshot: it shares
+    the traffic state with the original. tests/test_emulate.py checks that a snapshot
+    detects exactly what a fresh world stepped to the same step detects.
+    """
+    world.objects()
+    world.vehicle_state(0)
+    return copy.copy(world)
+
+
+@dataclass
+class Truth:
+    matches: np.ndarray  # [K x 2] (ego node, teammate node) of the same object
+    overlap: bool
+    pose: np.ndarray  # [7] teammate pose in the ego frame
+
+
+def ground_truth(
+    past: World, own: Observation, mate: int, packet: Packet, max_nodes: int
+) -> Truth | None:
+    """Truth for one pair at the snapshot's step; None when the packet does not fit it.
+
+    A packet whose original node count differs from the teammate's detections at that step
+    did not come from this world (another seed or config, or a forged sender id).
+    """
+    found = past.detect(mate)
+    if len(found.ids) != packet.original_num_nodes:
+        return None
+    mate_ids = np.asarray(found.ids)[packet.node_index][:max_nodes]
+    ego_ids = np.asarray(own.object_ids)[:max_nodes]  # the model sees the first max_nodes
+    same = (ego_ids[:, None] == mate_ids[None, :]) & (ego_ids[:, None] >= 0)
+    matches = np.argwhere(same).astype(np.int64).reshape(-1, 2)
+    pose = relative_pose(past.vehicle_pose(own.vehicle), past.vehicle_pose(mate))
+    return Truth(matches, bool(len(matches)), pose)
+
+
+@dataclass(slots=True)
+class Arrival:
+    monotonic: float  # time.monotonic() when Zenoh handed over the sample
+    sender: str  # vehicle id from the rx key
+    payload: bytes
+
+
+@dataclass(slots=True)
+class Waiting:
+    """A decoded teammate packet waiting for inference."""
+
+    arrival_t: float
+    mate: int
+    step: int
+    packet: Packet
+
+
+@dataclass
+class Batch:
+    """Pairs out at the inference worker, with their ground truth."""
+
+    pairs: list[Waiting]
+    truths: list[Truth]
+
+
+@dataclass
+class EgoStats:
+    received: int = 0  # samples on rx/**, own and garbage included
+    received_bytes: int = 0
+    decoded: int = 0
+    decode_errors: int = 0
+    own: int = 0
+    pairs: int = 0
+    overlap_correct: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)  # skipped pairs by reason
+    ticks_skipped: int = 0  # world steps the ego was too late to observe
+    counts: MatchCounts = field(default_factory=MatchCounts)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "received": self.received,
+            "received_bytes": self.received_bytes,
+            "decoded": self.decoded,
+            "decode_errors": self.decode_errors,
+            "own": self.own,
+            "pairs": self.pairs,
+            "overlap_correct": self.overlap_correct,
+            "skipped_pairs": dict(self.skipped),
+            "ticks_skipped": self.ticks_skipped,
+            "f1": self.counts.f1,
+        }
+
+
+# ------------------------------------------------------------------ the inference worker
+
+
+class WorkerError(RuntimeError):
+    """The inference worker could not start, or died."""
+
+
+class InferenceWorker:
+    """NOPE in a process of its own, at a lower priority, fed batches through a pipe.
+
+    submit() hands a batch of (ego graph, teammate graph) pairs to a sending thread and
+    returns at once; result() returns the predictions once they are back (None until then),
+    so the ego's loop never waits for the worker. (A batch is up to a megabyte of graphs
+    and a pipe holds 64 KB: a send from the loop itself blocked it for seconds while the
+    worker, starved of CPU, read the rest.) Requests and results have a pipe each. The
+    process stops when told (close), when its pipe closes, or when its parent is gone.
+    """
+
+    def __init__(self, checkpoint: str | None, threads: int, nice: int, warmup: ObservationGraph):
+        ctx = mp.get_context("spawn")
+        requests_in, self.requests = ctx.Pipe(duplex=False)
+        self.results, results_out = ctx.Pipe(duplex=False)
+        self.process = ctx.Process(
+            target=inference_main,
+            args=(requests_in, results_out, checkpoint, threads, nice, warmup),
+        )
+        self.process.start()
+        requests_in.close()  # only the worker holds these ends: its death closes the pipes
+        results_out.close()
+        self.outbox: queue.SimpleQueue[tuple | None] = queue.SimpleQueue()
+        self.send_error: str | None = None
+        self.sender = threading.Thread(target=self._send_loop, daemon=True)
+        self.sender.start()
+        self.input_dim = self.max_nodes = 0
+        self.cpu_at_ready = self.cpu_at_stop = 0.0
+
+    def _send_loop(self) -> None:
+        while True:
+            item = self.outbox.get()
+            try:
+                self.requests.send(item)
+            except OSError as error:
+                self.send_error = str(error)
+                return
+            if item is None:
+                return
+
+    def wait_ready(self, timeout: float) -> None:
+        if not self.results.poll(timeout):
+            raise WorkerError(f"the inference worker did not start within {timeout:.0f} s")
+        try:
+            message = self.results.recv()
+        except EOFError:
+            raise WorkerError("the inference worker died while starting") from None
+        if message[0] == "error":
+            raise WorkerError(message[1])
+        _, self.input_dim, self.max_nodes, self.cpu_at_ready = message
+
+    def submit(self, egos: list[ObservationGraph], mates: list[ObservationGraph]) -> None:
+        if self.send_error is not None:
+            raise WorkerError(f"the inference worker is gone: {self.send_error}")
+        self.outbox.put((egos, mates))
+
+    def result(self) -> dict[str, Any] | None:
+        try:
+            return self.results.recv() if self.results.poll() else None
+        except EOFError:
+            raise WorkerError("the inference worker died") from None
+
+    def close(self) -> None:
+        self.outbox.put(None)
+        self.sender.join(5.0)
+        try:
+            deadline = time.monotonic() + 5.0
+            while self.results.poll(max(0.0, deadline - time.monotonic())):
+                message = self.results.recv()  # a batch's answer may still be on its way
+                if isinstance(message, tuple) and message[0] == "stopped":
+                    self.cpu_at_stop = message[1]
+                    break
+        except (OSError, EOFError):
+            pass
+        self.process.join(5.0)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(2.0)
+        self.requests.close()
+        self.results.close()
+
+    @property
+    def cpu_s(self) -> float:
+        """CPU seconds the worker spent from its ready message to its stop."""
+        return max(0.0, self.cpu_at_stop - self.cpu_at_ready)
+
+
+def inference_main(
+    requests: Any,
+    results: Any,
+    checkpoint: str | None,
+    threads: int,
+    nice: int,
+    warmup: ObservationGraph,
+) -> None:
+    """Body of the inference worker process."""
+    parent = child_setup()
+    os.nice(nice)
+    try:
+        import torch
+
+        from nope.batch import collate_graphs
+        from nope.inference import load_model
+
+        torch.set_num_threads(threads)
+        model, _ = load_model(checkpoint)
+        max_nodes = model.conf.max_nodes
+
+        def predict(egos: list[ObservationGraph], mates: list[ObservationGraph]) -> dict:
+            with torch.no_grad():
+                return model.predict(collate_graphs(egos, mates, max_nodes))
+
+        # torch's first call initializes for up to seconds: do it before the run starts.
+        predict([warmup], [warmup])
+        results.send(("ready", model.conf.input_dim, max_nodes, time.process_time()))
+    except Exception as error:  # noqa: BLE001 - reported to the ego, then exit
+        results.send(("error", f"{type(error).__name__}: {error}"))
+        return
+    while parent_alive(parent):
+        if not requests.poll(0.1):
+            continue
+        try:
+            batch = requests.recv()
+        except EOFError:
+            break
+        if batch is None:
+            results.send(("stopped", time.process_time()))
+            break
+        started = time.perf_counter()
+        try:
+            r = predict(*batch)
+            results.send(
+                {
+                    "matches": [np.asarray(m) for m in r["matches"]],
+                    "overlap": np.asarray(r["overlap"], bool),
+                    "pose": np.asarray(r["pose"], np.float64),
+                    "pose_source": [str(x) for x in r["pose_source"]],
+                    "seconds": time.perf_counter() - started,
+                }
+            )
+        except Exception as error:  # noqa: BLE001 - one bad batch must not end the run
+            results.send({"error": repr(error)})
+
+
+# ------------------------------------------------------------------ the ego
+
+
+class Ego:
+    def __init__(self, config: EgoConfig, worker: InferenceWorker, world: World, log: EventLog):
+        self.config = config
+        self.worker = worker
+        self.worker_alive = True
+        self.world = world
+        self.log = log
+        self.own = str(config.vehicle)
+        self.inbox: queue.SimpleQueue[Arrival] = queue.SimpleQueue()
+        self.history: OrderedDict[int, tuple[Observation, World]] = OrderedDict()
+        self.waiting: dict[int, Waiting] = {}  # teammate -> its newest unscored packet
+        self.out: Batch | None = None  # the batch at the worker
+        self.pair_cost_s = 0.02  # seconds per pair at the worker; measured from the first batch
+        self.stats = EgoStats()
+        self.clock: RunClock | None = None
+
+    # -- Zenoh threads: keep them short, the loop does the work
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        sender = vehicle_of(str(sample.key_expr))
+        self.inbox.put(Arrival(time.monotonic(), sender, sample.payload.to_bytes()))
+
+    def on_liveliness(self, sample: zenoh.Sample) -> None:
+        name = vehicle_of(str(sample.key_expr))
+        if not is_vehicle_id(name):
+            return
+        kind = "join" if sample.kind == zenoh.SampleKind.PUT else "leave"
+        self.log.event(kind, ego=self.config.vehicle, vehicle=name)
+
+    # -- the loop
+
+    def run(self, clock: RunClock, stop: SharedFlag, parent: int) -> None:
+        self.clock = clock
+        hz = self.world.config.hz
+        next_step = max(0, math.ceil(clock.now() * hz - 1e-9))
+        self.world.step(next_step - self.world.step_index)
+        while not stop.is_set() and parent_alive(parent):
+            now = clock.now()
+            if now >= self.config.end_s:
+                break
+            due = next_step / hz
+            if now >= due and due < self.config.duration_s:
+                next_step = self.tick(next_step, now, hz) + 1
+                continue
+            self.drain()
+            self.collect()
+            if self.out is None and self.waiting:
+                self.submit()
+            wake = due if due < self.config.duration_s else self.config.end_s
+            # While a batch is out, look for its answer every 5 ms.
+            longest = 0.005 if self.out is not None else 0.05
+            self.wait_for_arrival(min(longest, max(0.0, wake - clock.now())))
+        self.drain()
+        deadline = time.monotonic() + RESULT_WAIT_AT_STOP_S
+        while self.out is not None and time.monotonic() < deadline:
+            self.collect()
+            time.sleep(0.005)
+        leftovers = list(self.waiting.values()) + (self.out.pairs if self.out else [])
+        for w in leftovers:
+            self.skip("at_stop", w.mate, w.step)
+        self.waiting.clear()
+        self.out = None
+
+    def tick(self, step: int, now: float, hz: float) -> int:
+        """Observe the world at every step from `step` up to the current one.
+
+        Unlike a vehicle the ego need not skip when it is late: its observation of a step
+        is the same whenever it is made, and teammates' packets of that step still need
+        it. Only steps that would already have left the history are skipped.
+        """
+        current = max(step, math.floor(now * hz))
+        first = max(step, current - self.config.history_steps + 1)
+        if first > step:
+            self.stats.ticks_skipped += first - step
+            self.log.event("ego_behind", ego=self.config.vehicle, steps=first - step)
+        for s in range(first, current + 1):
+            self.world.step(s - self.world.step_index)
+            own = self.world.observe(self.config.vehicle)
+            self.history[s] = (own, snapshot(self.world))
+        while len(self.history) > self.config.history_steps:
+            self.history.popitem(last=False)
+        return current
+
+    def wait_for_arrival(self, timeout: float) -> None:
+        try:
+            self.handle(self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait())
+        except queue.Empty:
+            pass
+
+    def drain(self) -> None:
+        while True:
+            try:
+                self.handle(self.inbox.get_nowait())
+            except queue.Empty:
+                return
+
+    def handle(self, arrival: Arrival) -> None:
+        assert self.clock is not None
+        t = arrival.monotonic - self.clock.epoch_monotonic
+        size = len(arrival.payload)
+        self.stats.received += 1
+        self.stats.received_bytes += size
+        try:
+            packet = decode(arrival.payload)
+        except DecodeError as error:  # garbage on the air: count it, never stop for it
+            self.stats.decode_errors += 1
+            self.log.event(
+                "decode_error",
+                t_arrival=t,
+                ego=self.config.vehicle,
+                sender=arrival.sender,
+                bytes=size,
+                error=str(error),
+            )
+            return
+        self.stats.decoded += 1
+        step = step_of(packet.timestamp_ns, self.world.config.hz)
+        self.log.event(
+            "arrival",
+            t_arrival=t,
+            ego=self.config.vehicle,
+            sender=arrival.sender,
+            seq=packet.seq,
+            step=step,
+            capture=packet.timestamp_ns / 1e9,
+            bytes=size,
+            nodes=packet.graph.num_nodes,
+            dropped=packet.original_num_nodes - packet.graph.num_nodes,
+        )
+        if arrival.sender == self.own:
+            self.stats.own += 1
+            return
+        if not is_vehicle_id(arrival.sender) or packet.sender_id != int(arrival.sender):
+            self.skip("sender_mismatch", packet.sender_id, step)
+            return
+        mate = int(arrival.sender)
+        # Well-formed packets the model or the world cannot take (another model's feature
+        # width, a vehicle this world does not have) are skipped, never fatal.
+        if packet.graph.num_nodes and packet.graph.feature_dim != self.worker.input_dim:
+            self.skip("feature_dim", mate, step)
+            return
+        if mate >= self.world.num_connected:
+            self.skip("unknown_vehicle", mate, step)
+            return
+        older = self.waiting.get(mate)
+        if older is not None:
+            self.skip("superseded", mate, older.step)
+        self.waiting[mate] = Waiting(t, mate, step, packet)
+
+    def skip(self, reason: str, mate: int, step: int) -> None:
+        self.stats.skipped[reason] = self.stats.skipped.get(reason, 0) + 1
+        self.log.event("pair_skipped", ego=self.config.vehicle, reason=reason, mate=mate, step=step)
+
+    def submit(self) -> None:
+        """Send the oldest waiting pairs (up to max_batch) to the worker, with their truth."""
+        newest = next(reversed(self.history)) if self.history else -1
+        ready: list[Waiting] = []
+        for mate, w in list(self.waiting.items()):
+            if w.step > newest:
+                continue  # the ego has not observed that step yet (it is running late)
+            del self.waiting[mate]
+            if not self.worker_alive:
+                self.skip("inference_error", mate, w.step)
+            elif w.step not in self.history:
+                self.skip("stale", mate, w.step)  # older than the history, or a skipped tick
+            else:
+                ready.append(w)
+        ready.sort(key=lambda w: w.step)  # oldest first: they are the nearest to going stale
+        take = max(1, min(self.config.max_batch, int(self.config.batch_s / self.pair_cost_s)))
+        for w in ready[take:]:
+            self.waiting[w.mate] = w  # back in line for the next batch
+        batch = Batch([], [])
+        for w in ready[:take]:
+            own, past = self.history[w.step]
+            truth = ground_truth(past, own, w.mate, w.packet, self.worker.max_nodes)
+            if truth is None:
+                self.skip("truth_mismatch", w.mate, w.step)
+            else:
+                batch.pairs.append(w)
+                batch.truths.append(truth)
+        if not batch.pairs:
+            return
+        egos = [self.history[w.step][0].graph for w in batch.pairs]
+        try:
+            self.worker.submit(egos, [w.packet.graph for w in batch.pairs])
+            self.out = batch
+        except WorkerError as error:
+            self._worker_failed(error, batch.pairs)
+
+    def collect(self) -> None:
+        """Score the batch at the worker if its answer is back."""
+        if self.out is None:
+            return
+        try:
+            result = self.worker.result()
+        except WorkerError as error:
+            self._worker_failed(error, self.out.pairs)
+            self.out = None
+            return
+        if result is None:
+            return
+        batch, self.out = self.out, None
+        if "error" in result:
+            self.log.event("inference_error", ego=self.config.vehicle, error=result["error"])
+            for w in batch.pairs:
+                self.skip("inference_error", w.mate, w.step)
+            return
+        # Exponential average: follows the worker's share of the CPU within a few batches.
+        self.pair_cost_s = 0.7 * self.pair_cost_s + 0.3 * result["seconds"] / len(batch.pairs)
+        for k, (w, truth) in enumerate(zip(batch.pairs, batch.truths)):
+            self.record(w, truth, result, k, len(batch.pairs))
+
+    def _worker_failed(self, error: Exception, pairs: list[Waiting]) -> None:
+        self.worker_alive = False
+        self.log.event("inference_error", ego=self.config.vehicle, error=str(error))
+        for w in pairs:
+            self.skip("inference_error", w.mate, w.step)
+
+    def record(self, w: Waiting, truth: Truth, result: dict[str, Any], k: int, size: int) -> None:
+        counts = MatchCounts()
+        counts.add(result["matches"][k], truth.matches)
+        self.stats.counts.tp += counts.tp
+        self.stats.counts.fp += counts.fp
+        self.stats.counts.fn += counts.fn
+        overlap = bool(result["overlap"][k])
+        self.stats.pairs += 1
+        self.stats.overlap_correct += overlap == truth.overlap
+        pose = result["pose"][k]
+        pe = re = None
+        if truth.overlap and overlap and np.isfinite(pose).all():
+            pe = float(translation_error(pose, truth.pose))
+            re = float(rotation_error_deg(pose, truth.pose))
+        assert self.clock is not None
+        self.log.event(
+            "pair",
+            ego=self.config.vehicle,
+            mate=w.mate,
+            step=w.step,
+            age_s=self.clock.now() - w.step / self.world.config.hz,
+            overlap=overlap,
+            overlap_true=truth.overlap,
+            tp=counts.tp,
+            fp=counts.fp,
+            fn=counts.fn,
+            pe_m=pe,
+            re_deg=re,
+            pose_source=result["pose_source"][k],
+            batch=size,
+            infer_s=result["seconds"],
+        )
+
+
+def run_ego(config: EgoConfig, control: Control) -> None:
+    """Body of an ego process."""
+    parent = child_setup()
+    log = EventLog(config.log_path, f"ego-{config.vehicle}")
+    worker: InferenceWorker | None = None
+    try:
+        world = World(config.world, config.seed)
+        if not 0 <= config.vehicle < world.num_connected:
+            raise ValueError(f"ego vehicle {config.vehicle} is not one of {world.num_connected}")
+        warmup = world.observe(config.vehicle).graph  # the worker's first inference
+        worker = InferenceWorker(config.checkpoint, config.threads, config.nice, warmup)
+        worker.wait_ready(WORKER_START_TIMEOUT_S)
+        session = open_session("client", connect=config.connect)
+    except Exception as error:  # noqa: BLE001 - reported to the orchestrator, then exit
+        message = f"{type(error).__name__}: {error}"
+        if isinstance(error, WorkerError):
+            message = str(error)  # already names the worker's own error
+        log.event("error", ego=config.vehicle, error=message)
+        control.report("error", log.proc, message)
+        if worker is not None:
+            worker.close()
+        log.close()
+        return
+    ego = Ego(config, worker, world, log)
+    try:
+        subscriber = session.declare_subscriber(rx_all(config.run), ego.on_sample)
+        watcher = session.liveliness().declare_subscriber(
+            alive_all(config.run), ego.on_liveliness, history=True
+        )
+        log.event("ego_start", ego=config.vehicle, pid=os.getpid())
+        control.report("ready", log.proc)
+        clock = wait_for_go(control, parent, log)
+        if clock is not None:
+            log.event("running", ego=config.vehicle, cpu_s=time.process_time())
+            ego.run(clock, control.stop, parent)
+        subscriber.undeclare()
+        watcher.undeclare()
+    finally:
+        cpu = time.process_time()
+        worker.close()
+        log.event(
+            "ego_stop",
+            ego=config.vehicle,
+            cpu_s=cpu,
+            worker_cpu_s=worker.cpu_s,
+            **ego.stats.as_dict(),
+        )
+        session.close()
+        log.close()
