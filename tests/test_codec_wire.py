@@ -158,7 +158,14 @@ def test_size_arithmetic_matches_msgpack(n, d, quantizer, wide, seed) -> None:
     assert len(encode(graph, quantizer=quantizer)) == encoded_size(graph, quantizer)
     budget = encoded_size(graph, quantizer) - 1
     if n and budget >= 200:
-        assert len(encode(graph, quantizer=quantizer, budget=budget)) <= budget
+        # one byte short: nodes are dropped to fit, or, when even the smallest packet that
+        # says nodes were dropped is longer (tiny graphs), a clear error
+        try:
+            data = encode(graph, quantizer=quantizer, budget=budget)
+        except ValueError as error:
+            assert "below the minimum packet size" in str(error)
+        else:
+            assert len(data) <= budget
 
 
 def test_pq_body_layout_and_fingerprint_match_the_page() -> None:

@@ -801,6 +801,9 @@ def emulate(options: EmulateOptions, printer: Printer = print) -> tuple[dict[str
     when interrupted by Ctrl-C or SIGTERM)."""
     main_thread = threading.current_thread() is threading.main_thread()
     previous_term = signal.signal(signal.SIGTERM, _raise_interrupted) if main_thread else None
+    # A shell starts background jobs with SIGINT ignored, and Python keeps an inherited
+    # SIG_IGN; Ctrl-C (or SIGINT from a supervisor) must still stop the run cleanly.
+    original_int = signal.signal(signal.SIGINT, signal.default_int_handler) if main_thread else None
     orchestrator = Orchestrator(options, printer)
     status = 0
     try:
@@ -819,13 +822,14 @@ def emulate(options: EmulateOptions, printer: Printer = print) -> tuple[dict[str
     finally:
         # Stopping takes a few seconds at most; a second Ctrl-C must not cut it short and
         # leave children, or a run without its report, behind.
-        previous_int = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+        if main_thread:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
             orchestrator.shutdown()
             result = orchestrator.report()
         finally:
             if main_thread:
-                signal.signal(signal.SIGINT, previous_int)
+                signal.signal(signal.SIGINT, original_int)
                 signal.signal(signal.SIGTERM, previous_term)
     return result, status
 
