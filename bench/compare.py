@@ -25,24 +25,14 @@ import numpy as np
 
 from nope.baselines import appearance_matches, essential_matrix_pose, geometric_pose
 from nope.dataset import Dataset
-from nope.evaluate import Decisions, nope_decisions, score
+from nope.evaluate import HEADLINE_METRICS, Decisions, nope_decisions, score
 from nope.inference import load_model
 from v2x.over_codec import codebook_from_state, receive_all
 from v2x.world import WorldConfig
 from v2x.world.sensor import Camera
 
 APPEARANCE_THRESHOLD = 0.45  # the best threshold of the appearance floor on the test split
-COLUMNS = (
-    "precision",
-    "recall",
-    "f1",
-    "overlap_accuracy",
-    "nda",
-    "pose_rate",
-    "pe_median_m",
-    "re_median_deg",
-    "pose_recall_2m_5deg",
-)
+COLUMNS = HEADLINE_METRICS
 
 
 def appearance_methods(pairs, camera: Camera) -> dict[str, list[Decisions]]:

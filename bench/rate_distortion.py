@@ -54,7 +54,7 @@ def generated_dataset(scratch: str | Path, pairs: int, seed: int = 1) -> Path:
 
 def evaluate_point(model, pairs, sent_true: int, budget, quantizer, book) -> dict[str, Any]:
     """One (quantizer, budget) point: the pairs through the codec, then NOPE, then metrics."""
-    from nope.evaluate import nope_decisions, score
+    from nope.evaluate import HEADLINE_METRICS, nope_decisions, score
     from nope.metrics import MatchCounts
     from v2x.over_codec import receive_all
 
@@ -84,20 +84,7 @@ def evaluate_point(model, pairs, sent_true: int, budget, quantizer, book) -> dic
         "tp": counts.tp,
         "fp": counts.fp,
         "fn_e2e": fn,
-        **{
-            k: metrics[k]
-            for k in (
-                "precision",
-                "recall",
-                "f1",
-                "overlap_accuracy",
-                "nda",
-                "pose_rate",
-                "pe_median_m",
-                "re_median_deg",
-                "pose_recall_2m_5deg",
-            )
-        },
+        **{k: metrics[k] for k in HEADLINE_METRICS},
     }
 
 

@@ -21,6 +21,18 @@ from nope.dataset import PairRecord
 from nope.metrics import MatchCounts
 from nope.model import NOPE
 
+# the metrics tables lead with, in this order
+HEADLINE_METRICS = (
+    "precision",
+    "recall",
+    "f1",
+    "overlap_accuracy",
+    "nda",
+    "pose_rate",
+    "pe_median_m",
+    "re_median_deg",
+    "pose_recall_2m_5deg",
+)
 SWEEP_THRESHOLDS = tuple(np.round(np.arange(0.05, 1.0, 0.05), 2).tolist())
 
 

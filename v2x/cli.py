@@ -175,6 +175,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from nope.evaluate import HEADLINE_METRICS
     from v2x.over_codec import evaluate_checkpoint
 
     try:
@@ -186,20 +187,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
-    keys = (
-        "pairs",
-        "precision",
-        "recall",
-        "f1",
-        "overlap_accuracy",
-        "nda",
-        "pose_rate",
-        "pe_median_m",
-        "re_median_deg",
-        "pose_recall_2m_5deg",
-        "packet_bytes_mean",
-        "pairs_per_s",
-    )
+    keys = ("pairs", *HEADLINE_METRICS, "packet_bytes_mean", "pairs_per_s")
     for key in keys:
         print(
             f"  {key:22s} {result[key]:.4g}"
