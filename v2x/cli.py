@@ -10,6 +10,9 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from v2x.emulate import positive_int
+from v2x.emulate import register as register_emulator
+
 # bench/ modules behind `v2x bench NAME`; run by name so no package imports bench/
 BENCHMARKS = {
     "dataset": "bench.dataset_speed",
@@ -26,13 +29,6 @@ BENCHMARKS = {
     "tau": "bench.tau_figure",
     "channel": "bench.channel_bench",
 }
-
-
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 # the codec's quantizer names, listed here so `v2x --help` needs no codec import
@@ -302,8 +298,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-pairs", type=positive_int, help="evaluate the first pairs only")
     p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
     p.set_defaults(run=cmd_evaluate)
-
-    from v2x.emulate import register as register_emulator
 
     register_emulator(sub)  # `emulate` and `router`
 

@@ -851,7 +851,7 @@ def _stop(children: list[Child]) -> None:
 # ------------------------------------------------------------------ command line
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
@@ -978,7 +978,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "emulate", help="run vehicles, the channel and egos as processes over Zenoh"
     )
-    p.add_argument("--vehicles", type=_positive_int, default=4, help="vehicle processes")
+    p.add_argument("--vehicles", type=positive_int, default=4, help="vehicle processes")
     p.add_argument(
         "--first-vehicle", type=_count, default=0, help="id of the first vehicle (multi-host runs)"
     )
@@ -992,7 +992,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--drop-policy", choices=["tail", "oldest-of-sender"], default="tail")
     p.add_argument("--loss", type=_probability, default=0.0, help="packet loss probability")
     p.add_argument(
-        "--queue-kb", type=_positive_int, default=256, help="channel queue limit, KiB (1024 B)"
+        "--queue-kb", type=positive_int, default=256, help="channel queue limit, KiB (1024 B)"
     )
     p.add_argument("--seed", type=int, default=0, help="world seed")
     p.add_argument("--config", help="world configuration JSON (as for `v2x dataset --config`)")
