@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from helpers import wait_until
 
 from v2x.channel import run_channel
 from v2x.shaper import ShaperConfig, on_air_size
@@ -24,15 +25,6 @@ from v2x.transport import (
     rx_all,
     tx_key,
 )
-
-
-def wait_until(condition, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.005)
-    return condition()
 
 
 @dataclass

@@ -1,18 +1,7 @@
 import json
-import subprocess
-import sys
 
 import cv2
-
-
-def v2x(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "v2x", *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,
-    )
+from helpers import v2x
 
 
 def test_help_lists_the_commands():

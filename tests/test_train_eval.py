@@ -1,10 +1,9 @@
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
+from helpers import v2x
 
 from nope.batch import collate
 from nope.dataset import Dataset
@@ -91,26 +90,18 @@ def test_scores_count_claims_on_non_overlapping_pairs(small_dataset):
 
 def test_evaluate_command_writes_every_key(small_dataset, checkpoint, tmp_path):
     out = tmp_path / "metrics.json"
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "v2x",
-            "evaluate",
-            "--data",
-            small_dataset,
-            "--checkpoint",
-            checkpoint[0],
-            "--budget",
-            "3000",
-            "--max-pairs",
-            "20",
-            "--json",
-            out,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    result = v2x(
+        "evaluate",
+        "--data",
+        small_dataset,
+        "--checkpoint",
+        checkpoint[0],
+        "--budget",
+        "3000",
+        "--max-pairs",
+        "20",
+        "--json",
+        out,
     )
     assert result.returncode == 0, result.stderr
     metrics = json.loads(out.read_text())
@@ -135,21 +126,14 @@ def test_evaluate_command_writes_every_key(small_dataset, checkpoint, tmp_path):
         assert key in metrics, key
     assert metrics["pairs"] == 20 and metrics["packet_bytes_mean"] <= 3000
     assert len(metrics["tau_sweep"]) > 10
-    bad = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "v2x",
-            "evaluate",
-            "--data",
-            small_dataset,
-            "--checkpoint",
-            tmp_path / "none.pt",
-            "--json",
-            out,
-        ],
-        capture_output=True,
-        text=True,
+    bad = v2x(
+        "evaluate",
+        "--data",
+        small_dataset,
+        "--checkpoint",
+        tmp_path / "none.pt",
+        "--json",
+        out,
         timeout=120,
     )
     assert bad.returncode == 2 and "checkpoint not found" in bad.stderr

@@ -9,6 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 import zenoh
+from helpers import wait_until
 
 from v2x.transport import (
     alive_all,
@@ -23,15 +24,6 @@ from v2x.transport import (
     tx_key,
     vehicle_of,
 )
-
-
-def wait_until(condition, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.005)
-    return condition()
 
 
 @pytest.fixture
