@@ -18,6 +18,7 @@ import torch
 from nope import geometry, matching
 from nope.batch import collate
 from nope.dataset import PairRecord
+from nope.geomatch import geometric_matches
 from nope.metrics import MatchCounts
 from nope.model import NOPE
 
@@ -79,18 +80,13 @@ def pose_metrics(poses: Sequence[np.ndarray | None], truths: Sequence[np.ndarray
 
 def score(pairs: Sequence[PairRecord], decisions: Sequence[Decisions]) -> dict:
     """All correspondence, overlap and pose metrics of `decisions` on `pairs`."""
-    counts = MatchCounts()
-    for pair, d in zip(pairs, decisions):
-        counts.add(d.matches, pair.correspondences())
     truth = np.array([p.overlap for p in pairs], bool)
     said = np.array([d.overlap for d in decisions], bool)
     overlapping = [k for k in range(len(pairs)) if truth[k]]
     truths = [np.asarray(pairs[k].relative_pose) for k in overlapping]
     result = {
         "pairs": len(pairs),
-        **counts.as_dict(),
-        "overlap_accuracy": float((truth == said).mean()) if len(pairs) else 0.0,
-        "nda": float((~said[~truth]).mean()) if (~truth).any() else float("nan"),
+        **decision_row(pairs, [d.matches for d in decisions], said),
         "overlap_recall": float(said[truth].mean()) if truth.any() else float("nan"),
         **pose_metrics([decisions[k].pose for k in overlapping], truths),
     }
@@ -134,43 +130,75 @@ def nope_decisions(
     return decisions, seconds
 
 
-def threshold_sweep(
-    model: NOPE,
-    pairs: Sequence[PairRecord],
-    thresholds: Sequence[float] = SWEEP_THRESHOLDS,
-    batch_size: int = 64,
-) -> list[dict]:
-    """F1 and overlap accuracy against tau (the paper's Fig. 5)."""
-    counts = [MatchCounts() for _ in thresholds]
-    right = np.zeros(len(thresholds))
-    negatives_right = np.zeros(len(thresholds))
-    negatives = sum(not p.overlap for p in pairs)
+def match_probabilities(
+    model: NOPE, pairs: Sequence[PairRecord], batch_size: int = 64
+) -> list[np.ndarray]:
+    """Each pair's match probabilities [N_k x M_k] from the high-level network (eval mode)."""
     model.eval()
+    probs: list[np.ndarray] = []
     with torch.no_grad():
         for start in range(0, len(pairs), batch_size):
             chunk = pairs[start : start + batch_size]
             data = collate(chunk, model.conf.max_nodes)
             n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
             g = model.stack(data)
-            probs = model.assign(model.encode(g), g, n, m)["match_probs"].numpy()
-            for t, threshold in enumerate(thresholds):
-                out = matching.match_batch(
-                    probs,
-                    data["ego_mask"].numpy(),
-                    data["mate_mask"].numpy(),
-                    threshold=threshold,
-                    min_matches=model.conf.min_matches,
-                )
-                for k, pair in enumerate(chunk):
-                    counts[t].add(out["matches"][k], pair.correspondences())
-                    right[t] += bool(out["overlap"][k]) == pair.overlap
-                    negatives_right[t] += (not pair.overlap) and not out["overlap"][k]
-    return [
-        {
-            "threshold": float(t),
-            **c.as_dict(),
-            "overlap_accuracy": float(r / max(len(pairs), 1)),
-            "nda": float(nr / negatives) if negatives else float("nan"),
-        }
-        for t, c, r, nr in zip(thresholds, counts, right, negatives_right)
-    ]
+            batch = model.assign(model.encode(g), g, n, m)["match_probs"].numpy()
+            probs += [batch[k, : p.ego.num_nodes, : p.mate.num_nodes] for k, p in enumerate(chunk)]
+    return probs
+
+
+def decision_row(
+    pairs: Sequence[PairRecord], matches: Sequence[np.ndarray], overlaps: Sequence[bool]
+) -> dict:
+    """Correspondence and overlap metrics of one setting (a row of a sweep)."""
+    counts = MatchCounts()
+    for pair, found in zip(pairs, matches):
+        counts.add(found, pair.correspondences())
+    truth = np.array([p.overlap for p in pairs], bool)
+    said = np.array(overlaps, bool)
+    return {
+        **counts.as_dict(),
+        "overlap_accuracy": float((truth == said).mean()) if len(pairs) else 0.0,
+        "nda": float((~said[~truth]).mean()) if (~truth).any() else float("nan"),
+    }
+
+
+def threshold_sweep(
+    model: NOPE,
+    pairs: Sequence[PairRecord],
+    thresholds: Sequence[float] = SWEEP_THRESHOLDS,
+    batch_size: int = 64,
+) -> list[dict]:
+    """F1 and overlap accuracy of the paper's matcher (thresholded Hungarian) against tau
+    (the paper's Fig. 5)."""
+    probs = match_probabilities(model, pairs, batch_size)
+    rows = []
+    for threshold in thresholds:
+        matches = [matching.hungarian_matches(p, threshold)[0] for p in probs]
+        overlaps = [len(found) >= model.conf.min_matches for found in matches]
+        rows.append({"threshold": float(threshold), **decision_row(pairs, matches, overlaps)})
+    return rows
+
+
+GEOMATCH_GRID = tuple(
+    {"min_score": s, "min_inliers": k, "candidates_per_node": c}
+    for s in (0.02, 0.05, 0.1, 0.2)
+    for k in (3, 4, 5)
+    for c in (2, 3, 5)
+)
+
+
+def geomatch_sweep(
+    model: NOPE, pairs: Sequence[PairRecord], grid: Sequence[dict] = GEOMATCH_GRID
+) -> list[dict]:
+    """Correspondence and overlap metrics of the geometric matcher for each setting."""
+    probs = match_probabilities(model, pairs)
+    rows = []
+    for conf in grid:
+        found = [
+            geometric_matches(pair.ego.positions, pair.mate.positions, p, conf)
+            for pair, p in zip(pairs, probs)
+        ]
+        matches, overlaps = [f.matches for f in found], [f.overlap for f in found]
+        rows.append({**conf, **decision_row(pairs, matches, overlaps)})
+    return rows

@@ -15,16 +15,25 @@ rigid solver remains available ("rigid3") for non-planar data; it samples (seede
 minimal sets exceed `max_hypotheses`. Results are deterministic given the seed, which also
 breaks ties between equal scores when choosing the pool.
 
-Refinement. The best hypothesis' inliers are refit by iteratively reweighted least squares:
-weights = match score x a Cauchy factor 1 / (1 + (r / thr)^2), full 6-DoF weighted Kabsch
-(with the reflection fix), falling back to the yaw solver when the inliers are (nearly)
-collinear, where roll about their line is unobservable. The final fit is 6-DoF so real slopes
-are not forced flat.
+Noise model and inliers. Monocular depth is wrong mostly along the viewing ray, by a share
+of the range (the world's sensor: 5 %), and only slightly across it (0.3 deg of bearing). An
+isotropic threshold must then be loose enough for the ray direction, metres at 40 m, and lets
+look-alikes through sideways. Every point therefore carries a covariance C = (s_d r)^2 u u^T
++ (s_b r)^2 (I - u u^T) + s_0^2 I (u its viewing direction, r its range), a match's residual
+R p_mate + t - p_ego has covariance C_ego + R C_mate R^T, and a match is an inlier when its
+squared Mahalanobis distance is below `inlier_chi2` (99 % of chi^2 with 3 degrees of freedom).
+Hypotheses are scored by MSAC on that distance, weighted by the match scores.
 
-Inlier threshold. Depth noise grows with range (about 5% of range per observation), so a
-fixed threshold is either too tight far away or too loose nearby. Point k's threshold is
-inlier_abs + inlier_rel * max(range_ego_k, range_mate_k); the default 0.15 is about 2 sigma
-of the difference of two independent 5%-of-range errors (sqrt(2) * 5% = 7%).
+Refinement. The best hypothesis' inliers are refit, and the inliers re-chosen, up to
+`refine_iters` times. "planar" (with yaw2): the maximum-likelihood yaw and ground-plane
+translation under the covariances above, by Gauss-Newton; weighting each match by its
+covariance is what makes it accurate, since two views of one object disagree mostly along
+the two viewing rays. On oracle correspondences of the default world's test split (pairs with
+at least 3) it gives a median 0.66 m / 0.59 deg, against 1.67 m / 2.15 deg for an isotropic
+6-DoF fit. "rigid" (with rigid3, for worlds with slopes): iteratively reweighted 6-DoF
+weighted Kabsch (weights: match score x a Cauchy factor on the Mahalanobis distance), falling
+back to the yaw solver when the inliers are (nearly) collinear, where roll about their line is
+unobservable.
 """
 
 from __future__ import annotations
@@ -44,9 +53,11 @@ default_conf: dict[str, Any] = {
     "minimal_solver": "yaw2",  # "yaw2": 2-point yaw + translation; "rigid3": 3-point Kabsch
     "hypothesis_pool": 20,  # minimal sets are drawn from this many best-scored matches
     "max_hypotheses": 1000,  # enumerate all minimal sets up to this many, else sample this many
-    "inlier_abs": 0.5,  # metres, floor of the per-point inlier threshold
-    "inlier_rel": 0.15,  # threshold growth per metre of range (depth noise ~5% of range)
-    "refine_iters": 3,  # IRLS iterations on the inliers
+    "depth_rel_sigma": 0.05,  # assumed range error of a position, as a share of its range
+    "bearing_sigma_deg": 0.3,  # assumed angular error across the viewing ray
+    "noise_floor_m": 0.2,  # added on every axis: object extent, centre jitter, quantization
+    "inlier_chi2": 11.34,  # squared Mahalanobis bound of an inlier (chi^2, 3 dof, 99 %)
+    "refine_iters": 3,  # refit-and-reselect rounds on the inliers
     "min_inliers": 3,  # success needs this many inliers (2 points always agree with a 2-pt fit)
     "seed": 0,  # RNG seed used only when minimal sets are sampled
 }
@@ -119,12 +130,37 @@ def kabsch_yaw(
     return r, mu_d - (r @ mu_s[..., None])[..., 0]
 
 
-def _residuals(r: np.ndarray, t: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """||R src + t - dst|| for [H] models and [K] points -> [H x K] (or [K] for one model)."""
-    # One [3H x 3] @ [3 x K] product instead of H tiny batched matmuls.
-    pred = (r.reshape(-1, 3) @ src.T).reshape(r.shape[:-2] + (3, len(src)))
-    diff = pred + t[..., None] - dst.T
-    return np.sqrt((diff * diff).sum(-2))
+def point_covariance(points: np.ndarray, conf: dict[str, Any] | None = None) -> np.ndarray:
+    """Covariance [K x 3 x 3] of estimated positions [K x 3] under the noise model above."""
+    c = {**default_conf, **(conf or {})}
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    r = np.maximum(np.linalg.norm(points, axis=1), 1e-6)
+    u = points / r[:, None]
+    along = u[:, :, None] * u[:, None, :]
+    across = np.eye(3) - along
+    var_along = (c["depth_rel_sigma"] * r) ** 2
+    var_across = (np.radians(c["bearing_sigma_deg"]) * r) ** 2
+    floor = c["noise_floor_m"] ** 2 * np.eye(3)
+    return var_along[:, None, None] * along + var_across[:, None, None] * across + floor
+
+
+def mahalanobis2(
+    r: np.ndarray, t: np.ndarray, src: np.ndarray, dst: np.ndarray, cov_src, cov_dst
+) -> np.ndarray:
+    """Squared Mahalanobis residuals of [H] models on [K] matches -> [H x K] ([K] for one)."""
+    diff = np.einsum("...ij,kj->...ki", r, src) + t[..., None, :] - dst  # [H x K x 3]
+    rc = r[..., None, :, :]
+    s = cov_dst + rc @ cov_src @ np.swapaxes(rc, -1, -2)  # [H x K x 3 x 3]
+    # d^T S^-1 d through the adjugate of the symmetric 3 x 3 S: no batched inverse needed.
+    a, b, c = s[..., 0, 0], s[..., 0, 1], s[..., 0, 2]
+    e, f, i = s[..., 1, 1], s[..., 1, 2], s[..., 2, 2]
+    adj_a, adj_b, adj_c = e * i - f * f, c * f - b * i, b * f - c * e
+    adj_e, adj_f, adj_i = a * i - c * c, b * c - a * f, a * e - b * b
+    det = a * adj_a + b * adj_b + c * adj_c
+    x, y, z = diff[..., 0], diff[..., 1], diff[..., 2]
+    quad = adj_a * x * x + adj_e * y * y + adj_i * z * z
+    quad = quad + 2 * (adj_b * x * y + adj_c * x * z + adj_f * y * z)
+    return quad / det
 
 
 def _minimal_sets(k: int, size: int, max_sets: int, seed: int) -> np.ndarray:
@@ -137,7 +173,7 @@ def _minimal_sets(k: int, size: int, max_sets: int, seed: int) -> np.ndarray:
     return np.argsort(rng.random((max_sets, k)), axis=1)[:, :size]
 
 
-def _refit(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _refit_rigid(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
     """6-DoF weighted Kabsch, or yaw-only when the weighted points are (nearly) collinear.
 
     For a good fit the cross-covariance's singular values are the variances of the points
@@ -150,16 +186,53 @@ def _refit(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray,
     return kabsch_yaw(src, dst, w)
 
 
+def _refit_planar(
+    src: np.ndarray, dst: np.ndarray, cov_src, cov_dst, w: np.ndarray, r: np.ndarray, t
+) -> tuple[np.ndarray, np.ndarray]:
+    """Maximum-likelihood yaw and translation by Gauss-Newton from the pose (r, t).
+
+    The ground-plane residual e_k = R(yaw) a_k + t_xy - b_k has covariance S_k = Cb_k +
+    R Ca_k R^T (the x, y blocks); we minimize sum_k w_k e_k^T S_k^-1 e_k over (yaw, tx, ty),
+    refreshing S_k each step. Height is a weighted mean, since yaw does not move it.
+    """
+    keep = w > 0
+    a, b, wk = src[keep, :2], dst[keep, :2], w[keep]
+    ca, cb = cov_src[keep, :2, :2], cov_dst[keep, :2, :2]
+    x = np.array([np.arctan2(r[1, 0], r[0, 0]), t[0], t[1]])
+    for _ in range(10):
+        cos, sin = np.cos(x[0]), np.sin(x[0])
+        rot = np.array([[cos, -sin], [sin, cos]])
+        info = np.linalg.inv(cb + rot @ ca @ rot.T) * wk[:, None, None]  # [K x 2 x 2]
+        residual = a @ rot.T + x[1:] - b
+        jac = np.zeros((len(a), 2, 3))
+        jac[:, :, 0] = a @ np.array([[-sin, -cos], [cos, -sin]]).T  # d residual / d yaw
+        jac[:, :, 1:] = np.eye(2)
+        jt_info = np.swapaxes(jac, 1, 2) @ info  # [K x 3 x 2]
+        hessian = (jt_info @ jac).sum(0)
+        gradient = (jt_info @ residual[:, :, None]).sum(0)[:, 0]
+        step = np.linalg.solve(hessian + 1e-9 * np.eye(3), -gradient)
+        x = x + step
+        if np.abs(step).max() < 1e-7:
+            break
+    cos, sin = np.cos(x[0]), np.sin(x[0])
+    rot = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
+    tz = np.average(dst[keep, 2] - src[keep, 2], weights=wk)
+    return rot, np.array([x[1], x[2], tz])
+
+
 def ransac_pose(
     mate_points: np.ndarray,
     ego_points: np.ndarray,
     scores: np.ndarray | None = None,
+    nodes: tuple[np.ndarray, np.ndarray] | None = None,
     **conf: Any,
 ) -> RansacResult:
     """Robust mate-to-ego rigid pose from matched object positions.
 
     mate_points, ego_points [K x 3] (row k is one match), scores [K] match probabilities used
-    as weights. Keys of `conf` override `default_conf`. Deterministic for a given seed.
+    as weights. nodes: (ego node [K], mate node [K]) of each match, when the matches are
+    candidates rather than one-to-one, so that no minimal set uses a node twice. Keys of
+    `conf` override `default_conf`. Deterministic for a given seed.
     """
     c = {**default_conf, **conf}
     src = np.asarray(mate_points, np.float64).reshape(-1, 3)
@@ -170,39 +243,46 @@ def ransac_pose(
     failed = RansacResult(IDENTITY_POSE.copy(), np.zeros(k, bool), False, 0)
     if k < size:
         return failed
-    thr = c["inlier_abs"] + c["inlier_rel"] * np.maximum(
-        np.linalg.norm(src, axis=1), np.linalg.norm(dst, axis=1)
-    )
+    cov_src, cov_dst = point_covariance(src, c), point_covariance(dst, c)
     # Hypotheses come from the best-scored matches only (PROSAC's idea, without the
     # schedule): confident matches are the likeliest inliers, and it bounds the cost at
     # C(pool, 2) hypotheses. Every match still votes on every hypothesis.
     rng = np.random.default_rng(c["seed"])
     pool = np.lexsort((rng.permutation(k), -w))[: c["hypothesis_pool"]]  # ties: seeded shuffle
     sets = pool[_minimal_sets(len(pool), size, c["max_hypotheses"], c["seed"])]
-    # A rigid motion preserves distances: drop minimal sets whose lengths disagree, or whose
-    # points coincide (no direction to fit yaw from), before solving.
+    # A rigid motion preserves distances: drop minimal sets whose lengths disagree beyond the
+    # noise, whose points coincide (no direction to fit yaw from), or that use one node twice.
+    spread = np.sqrt(np.trace(cov_src, axis1=1, axis2=2) + np.trace(cov_dst, axis1=1, axis2=2))
+    bound = np.sqrt(c["inlier_chi2"])
     ok = np.ones(len(sets), bool)
     for a, b in itertools.combinations(range(size), 2):
         i, j = sets[:, a], sets[:, b]
         len_s = np.linalg.norm(src[i] - src[j], axis=1)
         len_d = np.linalg.norm(dst[i] - dst[j], axis=1)
-        ok &= (np.abs(len_s - len_d) < thr[i] + thr[j]) & (np.minimum(len_s, len_d) > 1e-3)
+        ok &= np.abs(len_s - len_d) < bound * np.hypot(spread[i], spread[j])
+        ok &= np.minimum(len_s, len_d) > 1e-3
+        if nodes is not None:
+            ok &= (nodes[0][i] != nodes[0][j]) & (nodes[1][i] != nodes[1][j])
     if not ok.any():
         return failed
     sets = sets[ok]
     solver = kabsch_yaw if size == 2 else kabsch
     r, t = solver(src[sets], dst[sets], w[sets])  # [H x 3 x 3], [H x 3]
-    residual = _residuals(r, t, src, dst)  # [H x K]
-    cost = (w * np.minimum((residual / thr) ** 2, 1.0)).sum(-1)  # MSAC: truncated quadratic
+    d2 = mahalanobis2(r, t, src, dst, cov_src, cov_dst)  # [H x K]
+    cost = (w * np.minimum(d2 / c["inlier_chi2"], 1.0)).sum(-1)  # MSAC: truncated quadratic
     best = int(np.argmin(cost))  # ties go to the first set: deterministic
-    r, t, res = r[best], t[best], residual[best]
-    inliers = res < thr
+    r, t, d2 = r[best], t[best], d2[best]
+    inliers = d2 < c["inlier_chi2"]
     for _ in range(c["refine_iters"]):
         if inliers.sum() < 2:
             break
-        r, t = _refit(src, dst, w * inliers / (1.0 + (res / thr) ** 2))
-        res = _residuals(r, t, src, dst)
-        previous, inliers = inliers, res < thr
+        weights = w * inliers / (1.0 + d2 / c["inlier_chi2"])  # Cauchy down-weighting
+        if size == 2:
+            r, t = _refit_planar(src, dst, cov_src, cov_dst, weights, r, t)
+        else:
+            r, t = _refit_rigid(src, dst, weights)
+        d2 = mahalanobis2(r, t, src, dst, cov_src, cov_dst)
+        previous, inliers = inliers, d2 < c["inlier_chi2"]
         if np.array_equal(previous, inliers):
             break  # the consensus set is stable; further reweighting barely moves the fit
     n_in = int(inliers.sum())

@@ -70,26 +70,35 @@ def match_batch(
     b, n, m = probs.shape
     ego_mask = np.ones((b, n), bool) if ego_mask is None else np.asarray(ego_mask, bool)
     mate_mask = np.ones((b, m), bool) if mate_mask is None else np.asarray(mate_mask, bool)
+    matches, scores = [], []
+    for k in range(b):
+        valid = ego_mask[k][:, None] & mate_mask[k][None, :]
+        pairs, s = hungarian_matches(np.where(valid, probs[k], 0.0), threshold)
+        if threshold <= 0:  # every pair is admissible at tau <= 0: keep padding out anyway
+            keep = valid[pairs[:, 0], pairs[:, 1]]
+            pairs, s = pairs[keep], s[keep]
+        matches.append(pairs)
+        scores.append(s)
+    out = pack_matches(matches, scores, n, m)
+    out["overlap"] = out["num_matches"] >= min_matches
+    return out
+
+
+def pack_matches(matches: list[np.ndarray], scores: list[np.ndarray], n: int, m: int) -> dict:
+    """Per-pair match lists as the batch arrays of `match_batch` (all but `overlap`)."""
+    b = len(matches)
     out: dict[str, Any] = {
         "matches0": np.full((b, n), -1, np.int64),
         "matches1": np.full((b, m), -1, np.int64),
         "matching_scores0": np.zeros((b, n), np.float32),
         "matching_scores1": np.zeros((b, m), np.float32),
-        "matches": [],
-        "scores": [],
+        "matches": list(matches),
+        "scores": list(scores),
     }
-    for k in range(b):
-        valid = ego_mask[k][:, None] & mate_mask[k][None, :]
-        pairs, scores = hungarian_matches(np.where(valid, probs[k], 0.0), threshold)
-        if threshold <= 0:  # every pair is admissible at tau <= 0: keep padding out anyway
-            keep = valid[pairs[:, 0], pairs[:, 1]]
-            pairs, scores = pairs[keep], scores[keep]
+    for k, (pairs, s) in enumerate(zip(matches, scores)):
         out["matches0"][k, pairs[:, 0]] = pairs[:, 1]
         out["matches1"][k, pairs[:, 1]] = pairs[:, 0]
-        out["matching_scores0"][k, pairs[:, 0]] = scores
-        out["matching_scores1"][k, pairs[:, 1]] = scores
-        out["matches"].append(pairs)
-        out["scores"].append(scores)
-    out["num_matches"] = np.array([len(p) for p in out["matches"]], np.int64)
-    out["overlap"] = out["num_matches"] >= min_matches
+        out["matching_scores0"][k, pairs[:, 0]] = s
+        out["matching_scores1"][k, pairs[:, 1]] = s
+    out["num_matches"] = np.array([len(p) for p in matches], np.int64)
     return out

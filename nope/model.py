@@ -69,7 +69,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from nope import geometry, matching
+from nope import geomatch, geometry, matching
+from nope.geomatch import geometric_matches
 
 NEG = -1e4  # fill for masked logits: sigmoid and exp of it are exactly 0 in float32
 NEG_BIG = -1e9  # additive attention mask: far below any logit, yet finite (no inf - inf)
@@ -504,9 +505,11 @@ class NOPE(nn.Module):
         "pose_positions": True,  # add an MLP embedding of each node's own-frame position
         "detach_pose_input": True,  # L_low trains only the pose network, not the encoder
         "translation_scale": 10.0,  # metres; the pose MLP's translation output is scaled by it
-        "match_threshold": 0.65,  # tau on match probability, for match()/predict()
-        "min_matches": 1,  # overlap iff at least this many matches, for match()/predict()
-        "verify_matches": True,  # predict(): keep only RANSAC inliers when RANSAC succeeds
+        "match_threshold": 0.65,  # tau on match probability, for match() and the paper's matcher
+        "min_matches": 1,  # overlap iff at least this many matches, for match() and "hungarian"
+        "matcher": "geometric",  # predict(): "geometric" (nope.geomatch) or "hungarian" (paper)
+        "geomatch": {},  # overrides of nope.geomatch.default_conf (tuned at export)
+        "verify_matches": True,  # "hungarian": keep only RANSAC inliers when RANSAC succeeds
     }
 
     def __init__(self, conf: dict[str, Any] | None = None) -> None:
@@ -517,6 +520,11 @@ class NOPE(nn.Module):
         self.conf = c = SimpleNamespace(**{**self.default_conf, **(conf or {})})
         if c.head not in ("sigmoid", "dustbin"):
             raise ValueError(f"head must be 'sigmoid' or 'dustbin', got {c.head!r}")
+        if c.matcher not in ("geometric", "hungarian"):
+            raise ValueError(f"matcher must be 'geometric' or 'hungarian', got {c.matcher!r}")
+        unknown = set(c.geomatch) - set(geomatch.default_conf)
+        if unknown:
+            raise ValueError(f"unknown geomatch conf keys: {sorted(unknown)}")
         self.encoder = GraphEncoder(
             c.input_dim, c.dim, c.encoder_layers, c.encoder_heads,
             c.attention_dropout, c.mlp_dropout, c.edge_scale, c.mlp_ratio,
@@ -631,11 +639,14 @@ class NOPE(nn.Module):
     ) -> dict[str, Any]:
         """Full inference (numpy out); call in eval mode.
 
-        Matches and overlap as in `match`, then for pairs decided overlapping a geometric
-        pose (nope.geometry.ransac_pose, match probabilities as weights) and the learned
-        pose, combined by nope.geometry.combine. learned_pose: "auto" runs the low-level
-        network only where it is needed (overlap detected, RANSAC failed), which saves most
-        of its cost; "always" runs it on every pair. Adds:
+        conf.matcher "geometric" (default): nope.geomatch finds the matches one rigid motion
+        explains, decides overlap by their number and gives the geometric pose with them.
+        "hungarian" (the paper): matches and overlap as in `match`, then for overlapping
+        pairs a RANSAC pose on those matches, which drops the matches it rejects
+        (verify_matches). Either way the learned pose is combined by nope.geometry.combine.
+        learned_pose: "auto" runs the low-level network only where it is needed (overlap
+        detected, no geometric pose), which saves most of its cost; "always" runs it on every
+        pair. Returns the keys of `match` plus:
             pose_learned [B x 7] (NaN where not computed), pose_geometric [B x 7],
             geometric_success [B] bool, num_inliers [B], pose [B x 7] (NaN without overlap),
             pose_source [B] str: "geometric", "learned" or "none" (no overlap detected).
@@ -645,20 +656,13 @@ class NOPE(nn.Module):
         n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
         g = self.stack(data)
         h = self.encode(g)
-        result = self.match(data, self.assign(h, g, n, m))
+        pred = self.assign(h, g, n, m)
+        if self.conf.matcher == "geometric":
+            result, estimates = self._geometric_matches(data, pred, ransac_conf)
+        else:
+            result = self.match(data, pred)
+            estimates = self._ransac_on_matches(data, result, ransac_conf)
         b = len(result["num_matches"])
-        ego_p, mate_p = data["ego_positions"].cpu().numpy(), data["mate_positions"].cpu().numpy()
-        estimates = []
-        for k in range(b):
-            pairs = result["matches"][k]
-            if result["overlap"][k]:
-                src, dst = mate_p[k, pairs[:, 1]], ego_p[k, pairs[:, 0]]
-                est = geometry.ransac_pose(src, dst, result["scores"][k], **(ransac_conf or {}))
-            else:
-                est = geometry.RansacResult(
-                    geometry.IDENTITY_POSE.copy(), np.zeros(0, bool), False, 0
-                )
-            estimates.append(est)
         success = np.array([e.success for e in estimates], bool)
         need = np.ones(b, bool) if learned_pose == "always" else result["overlap"] & ~success
         learned = np.full((b, 7), np.nan)
@@ -670,7 +674,7 @@ class NOPE(nn.Module):
         for k in np.flatnonzero(result["overlap"]):
             if success[k] or np.isfinite(learned[k]).all():  # pose=False leaves learned NaN
                 poses[k], sources[k] = geometry.combine(estimates[k], learned[k])
-        if self.conf.verify_matches:
+        if self.conf.matcher == "hungarian" and self.conf.verify_matches:
             self._keep_inliers(result, estimates)
         result.update(
             pose_learned=learned,
@@ -681,6 +685,49 @@ class NOPE(nn.Module):
             pose_source=sources.astype(str),
         )
         return result
+
+    def _geometric_matches(
+        self, data: dict[str, Tensor], pred: dict[str, Tensor], ransac_conf: dict | None
+    ) -> tuple[dict[str, Any], list[geometry.RansacResult]]:
+        """nope.geomatch on every pair of the batch, as `match` output plus pose estimates."""
+        probs = pred["match_probs"].cpu().numpy()
+        ego_mask, mate_mask = data["ego_mask"].cpu().numpy(), data["mate_mask"].cpu().numpy()
+        ego_p, mate_p = data["ego_positions"].cpu().numpy(), data["mate_positions"].cpu().numpy()
+        matches, scores, overlap, estimates = [], [], [], []
+        for k in range(len(probs)):
+            rows, cols = np.flatnonzero(ego_mask[k]), np.flatnonzero(mate_mask[k])
+            found = geometric_matches(
+                ego_p[k, rows], mate_p[k, cols], probs[k][np.ix_(rows, cols)],
+                self.conf.geomatch, ransac_conf,
+            )  # fmt: skip
+            matches.append(np.stack([rows[found.matches[:, 0]], cols[found.matches[:, 1]]], 1))
+            scores.append(found.scores)
+            overlap.append(found.overlap)
+            inliers = np.ones(len(found.matches), bool)
+            estimates.append(
+                geometry.RansacResult(found.pose, inliers, found.overlap, found.num_inliers)
+            )
+        result = matching.pack_matches(matches, scores, probs.shape[1], probs.shape[2])
+        result["overlap"] = np.array(overlap, bool)
+        return result, estimates
+
+    @staticmethod
+    def _ransac_on_matches(
+        data: dict[str, Tensor], result: dict[str, Any], ransac_conf: dict | None
+    ) -> list[geometry.RansacResult]:
+        """The paper's matcher: a RANSAC pose on the thresholded Hungarian matches."""
+        ego_p, mate_p = data["ego_positions"].cpu().numpy(), data["mate_positions"].cpu().numpy()
+        estimates = []
+        for k, pairs in enumerate(result["matches"]):
+            if result["overlap"][k]:
+                src, dst = mate_p[k, pairs[:, 1]], ego_p[k, pairs[:, 0]]
+                est = geometry.ransac_pose(src, dst, result["scores"][k], **(ransac_conf or {}))
+            else:
+                est = geometry.RansacResult(
+                    geometry.IDENTITY_POSE.copy(), np.zeros(0, bool), False, 0
+                )
+            estimates.append(est)
+        return estimates
 
     @staticmethod
     def _keep_inliers(result: dict[str, Any], estimates: list) -> None:

@@ -279,18 +279,32 @@ def export(state: dict[str, Any], path: str | Path) -> int:
     return Path(path).stat().st_size
 
 
-def tune_threshold(state: dict[str, Any], data_dir: str | Path, config: TrainConfig) -> dict:
-    """Choose tau on the held-out training towns' pairs (never the test split): the
-    threshold with the best correspondence F1. Returns the sweep; updates the state."""
-    from nope.evaluate import threshold_sweep
-
+def held_out_pairs(data_dir: str | Path, config: TrainConfig) -> list[PairRecord]:
+    """The held-out training towns' pairs (the validation pairs of `train`)."""
     dataset = Dataset(data_dir, "train")
     count = len(dataset) if config.max_pairs is None else min(config.max_pairs, len(dataset))
     held_out = min(config.validation_pairs, count // 5)
-    pairs = [dataset[k] for k in range(count - held_out, count)]
+    return [dataset[k] for k in range(count - held_out, count)]
+
+
+def tune_decisions(state: dict[str, Any], data_dir: str | Path, config: TrainConfig) -> dict:
+    """Choose the decision settings on the held-out training towns (never the test split):
+    tau of the paper's matcher by the best correspondence F1, and the geometric matcher's
+    settings by the best F1 + overlap accuracy. Updates the state; returns both winners."""
+    from nope.evaluate import geomatch_sweep, threshold_sweep
+
+    pairs = held_out_pairs(data_dir, config)
     model = model_from_checkpoint(state)
     sweep = threshold_sweep(model, pairs, thresholds=np.round(np.arange(0.05, 1.0, 0.025), 3))
-    best = max(sweep, key=lambda row: row["f1"])
-    state["model_conf"] = {**state["model_conf"], "match_threshold": best["threshold"]}
+    best_tau = max(sweep, key=lambda row: row["f1"])
+    geo = geomatch_sweep(model, pairs)
+    best_geo = max(geo, key=lambda row: row["f1"] + row["overlap_accuracy"])
+    chosen = {key: best_geo[key] for key in ("min_score", "min_inliers", "candidates_per_node")}
+    state["model_conf"] = {
+        **state["model_conf"],
+        "match_threshold": best_tau["threshold"],
+        "geomatch": chosen,
+    }
     state["validation_sweep"] = sweep
-    return best
+    state["validation_geomatch_sweep"] = geo
+    return {"tau": best_tau, "geomatch": best_geo}

@@ -98,31 +98,59 @@ def test_ransac_exact_without_noise(solver):
     assert rotation_error_deg(est.pose, pose) < 1e-4
 
 
-@pytest.mark.parametrize("solver", ["yaw2", "rigid3"])
-@pytest.mark.parametrize("seed", range(5))
-def test_ransac_with_30_percent_outliers_and_range_noise(solver, seed):
-    rng = np.random.default_rng(10 + seed)
-    # A gentle slope so the true pose has some pitch, which a yaw-only fit would miss.
-    pose = random_pose(rng, planar=True, tilt_deg=rng.uniform(-3, 3))
-    k, outliers = 20, 6
-    ego = road_scene(rng, k)
-    mate = mate_view(pose, ego)
-    # Depth noise of ~2% of range on both sides, along each sensor's viewing ray.
-    ego_noisy = ego * (1 + rng.normal(0, 0.02, (k, 1)))
-    mate_noisy = mate * (1 + rng.normal(0, 0.02, (k, 1)))
+def ray_noise(rng: np.random.Generator, points: np.ndarray, depth: float) -> np.ndarray:
+    """The world's sensor error: a share `depth` of the range along the ray, 0.3 deg across."""
+    r = np.linalg.norm(points, axis=1)
+    azimuth = np.arctan2(points[:, 1], points[:, 0]) + rng.normal(0, np.radians(0.3), len(r))
+    r = r * (1 + rng.normal(0, depth, len(r)))
+    return np.c_[r * np.cos(azimuth), r * np.sin(azimuth), points[:, 2]]
+
+
+def corrupt(rng, pose, ego, outliers: int, depth: float):
+    """Noisy ego and mate views of `ego`, with `outliers` wrong matches; also the truth mask."""
+    k = len(ego)
+    ego_noisy, mate_noisy = ray_noise(rng, ego, depth), ray_noise(rng, mate_view(pose, ego), depth)
     bad = rng.choice(k, outliers, replace=False)
     mate_noisy[bad] = mate_view(pose, road_scene(rng, outliers))  # wrong matches
-    scores = rng.uniform(0.65, 1.0, k)
-    est = ransac_pose(mate_noisy, ego_noisy, scores, minimal_solver=solver)
-    assert est.success
     truth = np.ones(k, bool)
     truth[bad] = False
+    return ego_noisy, mate_noisy, truth
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rigid3_with_30_percent_outliers_on_a_slope(seed):
+    rng = np.random.default_rng(10 + seed)
+    # A gentle slope so the true pose has some pitch, which the planar fit would miss.
+    pose = random_pose(rng, planar=True, tilt_deg=rng.uniform(-3, 3))
+    ego, mate, truth = corrupt(rng, pose, road_scene(rng, 20), outliers=6, depth=0.02)
+    scores = rng.uniform(0.65, 1.0, 20)
+    est = ransac_pose(mate, ego, scores, minimal_solver="rigid3")
+    assert est.success
     assert (est.inliers & ~truth).sum() <= 1  # at most one outlier slips under the threshold
-    assert (est.inliers & truth).sum() >= k - outliers - 2
+    assert (est.inliers & truth).sum() >= truth.sum() - 2
     assert translation_error(est.pose, pose) < 1.0
     assert rotation_error_deg(est.pose, pose) < 2.0
-    again = ransac_pose(mate_noisy, ego_noisy, scores, minimal_solver=solver)
+    again = ransac_pose(mate, ego, scores, minimal_solver="rigid3")
     np.testing.assert_array_equal(again.pose, est.pose)  # deterministic
+
+
+def test_planar_fit_weighs_ray_aligned_noise_and_beats_the_rigid_fit():
+    """Under the world's noise (5 % of range along the ray) the covariance-weighted planar
+    fit is markedly more accurate than an isotropic 6-DoF refit of the same inliers."""
+    errors = {"yaw2": [], "rigid3": []}
+    for seed in range(12):
+        rng = np.random.default_rng(100 + seed)
+        pose = random_pose(rng, planar=True)
+        ego, mate, truth = corrupt(rng, pose, road_scene(rng, 12), outliers=3, depth=0.05)
+        for solver in errors:
+            est = ransac_pose(mate, ego, minimal_solver=solver)
+            assert est.success and (est.inliers & ~truth).sum() <= 1
+            errors[solver].append(
+                (translation_error(est.pose, pose), rotation_error_deg(est.pose, pose))
+            )
+    planar, rigid = np.median(errors["yaw2"], axis=0), np.median(errors["rigid3"], axis=0)
+    assert planar[0] < 1.0 and planar[1] < 1.0
+    assert planar[0] < 0.7 * rigid[0] and planar[1] < 0.7 * rigid[1]
 
 
 @pytest.mark.parametrize("solver", ["yaw2", "rigid3"])

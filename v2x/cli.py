@@ -138,7 +138,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from nope.dataset import Dataset
-    from nope.train import TrainConfig, export, train, tune_threshold
+    from nope.train import TrainConfig, export, train, tune_decisions
     from v2x.over_codec import codebook_to_state, fit_codebook, training_augment
 
     config = TrainConfig(
@@ -161,11 +161,15 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CommandError(str(error)) from None
     print(f"checkpoint: {args.out} (epoch log: {args.out}.log.jsonl)")
     if args.export:
-        best = tune_threshold(state, args.data, config)
+        best = tune_decisions(state, args.data, config)
         size = export(state, args.export)
+        tau, geo = best["tau"], best["geomatch"]
         print(
-            f"exported {args.export} ({size / 1e6:.1f} MB), tau {best['threshold']} chosen on "
-            f"held-out training towns (F1 {best['f1']:.3f})"
+            f"exported {args.export} ({size / 1e6:.1f} MB); chosen on held-out training towns: "
+            f"tau {tau['threshold']} (F1 {tau['f1']:.3f}), geometric matcher min_score "
+            f"{geo['min_score']}, min_inliers {geo['min_inliers']}, candidates_per_node "
+            f"{geo['candidates_per_node']} (F1 {geo['f1']:.3f}, overlap accuracy "
+            f"{geo['overlap_accuracy']:.3f})"
         )
     return 0
 
