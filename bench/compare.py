@@ -1,14 +1,18 @@
 """Baselines and NOPE on the same test pairs, through the same codec: one comparison table.
 
-    python -m bench.compare --data DIR [--checkpoint CKPT] [--dustbin CKPT] [--budget B]
+    python -m bench.compare --data DIR [--checkpoint CKPT] [--head-variant CKPT] [--budget B]
                             [--max-pairs N] --out DIR
 
-Methods: appearance-only Hungarian matching with rigid RANSAC; the paper's procedure for
-its graph-matching baselines (object centres in the image, essential matrix with RANSAC
-and decomposition, scale taken from the ground truth because monocular geometry cannot
-recover it) on appearance matches and on NOPE's matches; the paper-faithful NOPE (learned
-pose only); NOPE with the geometric pose; and, given its checkpoint, the
-SuperGlue/LightGlue-style dustbin head on the same encoder.
+Methods, all on the packets the codec delivers:
+- appearance only: Hungarian matching on feature cosine similarity with rigid RANSAC; the same
+  with the geometric matcher (nope.geomatch) instead of Hungarian; and the paper's procedure
+  for its graph-matching baselines (object centres in the image, essential matrix with RANSAC
+  and decomposition, scale from the ground truth since monocular geometry cannot recover it);
+- NOPE with the paper's matcher (thresholded Hungarian at tau): learned pose only (the
+  paper-faithful method), with the RANSAC pose on its matches, and with the essential matrix;
+- NOPE with the geometric matcher (the shipped default);
+- given --head-variant, the same encoder with the other assignment head (the shipped model has
+  the SuperGlue/LightGlue-style dustbin head; the variant is the paper's sigmoid head).
 """
 
 from __future__ import annotations
@@ -23,9 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from nope.baselines import appearance_matches, essential_matrix_pose, geometric_pose
+from nope.baselines import (
+    appearance_matches,
+    appearance_similarity,
+    essential_matrix_pose,
+    geometric_pose,
+)
 from nope.dataset import Dataset
 from nope.evaluate import HEADLINE_METRICS, Decisions, nope_decisions, score
+from nope.geomatch import geometric_matches
 from nope.inference import load_model
 from v2x.over_codec import codebook_from_state, receive_all
 from v2x.world import WorldConfig
@@ -36,7 +46,7 @@ COLUMNS = HEADLINE_METRICS
 
 
 def appearance_methods(pairs, camera: Camera) -> dict[str, list[Decisions]]:
-    ransac, essential = [], []
+    ransac, geometric, essential = [], [], []
     for pair in pairs:
         matches, scores = appearance_matches(pair.ego, pair.mate, APPEARANCE_THRESHOLD)
         overlap = len(matches) > 0
@@ -44,7 +54,20 @@ def appearance_methods(pairs, camera: Camera) -> dict[str, list[Decisions]]:
             Decisions(matches, overlap, geometric_pose(pair.ego, pair.mate, matches, scores))
         )
         essential.append(Decisions(matches, overlap, _essential(pair, matches, camera)))
-    return {"appearance + rigid RANSAC": ransac, "appearance + essential matrix": essential}
+        found = geometric_matches(
+            pair.ego.positions,
+            pair.mate.positions,
+            appearance_similarity(pair.ego, pair.mate),
+            {"min_score": APPEARANCE_THRESHOLD},
+        )
+        geometric.append(
+            Decisions(found.matches, found.overlap, found.pose if found.overlap else None)
+        )
+    return {
+        "appearance + rigid RANSAC": ransac,
+        "appearance + geometric matching": geometric,
+        "appearance + essential matrix": essential,
+    }
 
 
 def _essential(pair, matches: np.ndarray, camera: Camera) -> np.ndarray | None:
@@ -54,20 +77,24 @@ def _essential(pair, matches: np.ndarray, camera: Camera) -> np.ndarray | None:
     )
 
 
-def nope_methods(
-    pairs, checkpoint: str | None, camera: Camera, prefix: str = "NOPE"
-) -> tuple[dict[str, list[Decisions]], float]:
+def nope_methods(pairs, checkpoint: str | None, camera: Camera) -> tuple[dict, float]:
+    """The rows of one checkpoint, named by its head; also its pairs/s (geometric matcher)."""
     model, _ = load_model(checkpoint)
+    name = f"NOPE ({model.conf.head} head)"
+    model.conf.matcher = "hungarian"  # the paper's matcher
+    paper, _ = nope_decisions(model, pairs)
+    model.conf.matcher = "geometric"
     decisions, seconds = nope_decisions(model, pairs)
-    learned = [Decisions(d.matches, d.overlap, d.extra_poses["learned"]) for d in decisions]
+    learned = [Decisions(d.matches, d.overlap, d.extra_poses["learned"]) for d in paper]
     essential = [
         Decisions(d.matches, d.overlap, _essential(p, d.matches, camera))
-        for p, d in zip(pairs, decisions)
+        for p, d in zip(pairs, paper)
     ]
     methods = {
-        f"{prefix} (paper: learned pose)": learned,
-        f"{prefix} + geometric pose": decisions,
-        f"{prefix} matches + essential matrix": essential,
+        f"{name}, paper: Hungarian + learned pose": learned,
+        f"{name}, Hungarian + RANSAC pose": paper,
+        f"{name}, Hungarian + essential matrix": essential,
+        f"{name}, geometric matching": decisions,
     }
     return methods, len(pairs) / seconds
 
@@ -76,7 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True, help="dataset directory (its test split)")
     parser.add_argument("--checkpoint", help="NOPE checkpoint (default: the shipped model)")
-    parser.add_argument("--dustbin", help="checkpoint of the dustbin-head variant")
+    parser.add_argument(
+        "--head-variant", help="a checkpoint with the other assignment head, for its rows"
+    )
     parser.add_argument("--budget", type=int, help="teammate packet budget in bytes")
     parser.add_argument("--max-pairs", type=int)
     parser.add_argument("--out", default="out/bench")
@@ -96,14 +125,14 @@ def main(argv: list[str] | None = None) -> int:
     methods = appearance_methods(pairs, camera)
     nope, speed = nope_methods(pairs, args.checkpoint, camera)
     methods.update(nope)
-    if args.dustbin:
-        methods.update(nope_methods(pairs, args.dustbin, camera, prefix="dustbin head")[0])
+    if args.head_variant:
+        methods.update(nope_methods(pairs, args.head_variant, camera)[0])
     table = {name: score(pairs, decisions) for name, decisions in methods.items()}
-    header = f"{'method':40s}" + "".join(f"{c[:12]:>13s}" for c in COLUMNS)
+    header = f"{'method':52s}" + "".join(f"{c[:12]:>13s}" for c in COLUMNS)
     print(f"{count} test pairs, teammate packets {np.mean(sizes):.0f} B on average")
     print(header)
     for name, row in table.items():
-        print(f"{name:40s}" + "".join(f"{row[c]:13.3f}" for c in COLUMNS))
+        print(f"{name:52s}" + "".join(f"{row[c]:13.3f}" for c in COLUMNS))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "compare.json").write_text(

@@ -8,6 +8,7 @@ a miss, so no metric can be improved by declining to answer.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -15,10 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from nope import geometry, matching
+from nope import geomatch, geometry, matching
 from nope.batch import collate
 from nope.dataset import PairRecord
-from nope.geomatch import geometric_matches
 from nope.metrics import MatchCounts
 from nope.model import NOPE
 
@@ -180,25 +180,32 @@ def threshold_sweep(
     return rows
 
 
-GEOMATCH_GRID = tuple(
-    {"min_score": s, "min_inliers": k, "candidates_per_node": c}
-    for s in (0.02, 0.05, 0.1, 0.2)
-    for k in (3, 4, 5)
-    for c in (2, 3, 5)
-)
+# The geometric matcher's settings tried at export: the search settings (each needs a run of
+# the matcher) times the overlap rule's (each only re-decides the found matches).
+GEOMATCH_SEARCH = {"min_score": (0.02, 0.05, 0.1, 0.2), "candidates_per_node": (2, 3, 5)}
+GEOMATCH_RULE = {"min_inliers": (2, 3, 4, 5), "min_covisible_share": (0.0, 0.2, 0.3, 0.4, 0.5)}
+
+
+def _grid(axes: dict[str, Sequence]) -> list[dict]:
+    return [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
 
 
 def geomatch_sweep(
-    model: NOPE, pairs: Sequence[PairRecord], grid: Sequence[dict] = GEOMATCH_GRID
+    model: NOPE,
+    pairs: Sequence[PairRecord],
+    search: dict[str, Sequence] = GEOMATCH_SEARCH,
+    rule: dict[str, Sequence] = GEOMATCH_RULE,
 ) -> list[dict]:
     """Correspondence and overlap metrics of the geometric matcher for each setting."""
     probs = match_probabilities(model, pairs)
     rows = []
-    for conf in grid:
+    for setting in _grid(search):
         found = [
-            geometric_matches(pair.ego.positions, pair.mate.positions, p, conf)
+            geomatch.find(pair.ego.positions, pair.mate.positions, p, setting)
             for pair, p in zip(pairs, probs)
         ]
-        matches, overlaps = [f.matches for f in found], [f.overlap for f in found]
-        rows.append({**conf, **decision_row(pairs, matches, overlaps)})
+        for decision in _grid(rule):
+            decided = [geomatch.decide(f, decision) for f in found]
+            matches, overlaps = [d.matches for d in decided], [d.overlap for d in decided]
+            rows.append({**setting, **decision, **decision_row(pairs, matches, overlaps)})
     return rows

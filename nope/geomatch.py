@@ -12,15 +12,21 @@ a 3D position, so we use that:
    weights, no minimal set using a node twice), with the covariance-weighted noise model.
 3. Assignment under that pose: Hungarian on cost = Mahalanobis^2 / chi^2 - score, over the
    node pairs that are inliers of the pose and score at least `min_score`.
-4. Overlap: the views overlap when at least `min_inliers` matches survive. Fewer cannot be
-   told from a chance alignment of look-alikes (two points always fit a planar motion), so
-   the pair is then reported as non-overlapping with no matches, which is what the measured
-   trade-off favours (docs/model.md).
+4. Overlap, from two pieces of evidence:
+   - at least `min_inliers` matches: fewer cannot be told from a chance alignment of
+     look-alikes (two points always fit a planar motion);
+   - negative evidence: under the pose, each camera should see some of the other's objects
+     (those inside its field of view and range). A chance alignment of a few look-alikes
+     leaves most of them unmatched; a true pose with few matches usually predicts few
+     co-visible objects. So the matches must be at least `min_covisible_share` of the
+     smaller of the two expected counts. On held-out towns this separates true from chance
+     3-match alignments with an AUC of about 0.83 (docs/model.md).
+   Without overlap the pair gets no matches and no pose.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -33,7 +39,10 @@ default_conf: dict[str, Any] = {
     "candidates_per_node": 3,  # each ego node proposes its best-scored mate nodes
     "min_score": 0.05,  # candidates and final matches need at least this match probability
     "hypothesis_pool": 40,  # minimal sets come from this many best-scored candidates
-    "min_inliers": 4,  # overlap needs this many mutually consistent matches
+    "min_inliers": 3,  # overlap needs this many mutually consistent matches
+    "min_covisible_share": 0.4,  # ... that are this share of the objects expected co-visible
+    "view_half_angle_deg": 45.0,  # the cameras' horizontal half field of view (world: 90 deg)
+    "view_range_m": 80.0,  # and their detection range
 }
 
 
@@ -41,21 +50,12 @@ default_conf: dict[str, Any] = {
 class GeometricMatches:
     """The outcome for one pair."""
 
-    matches: np.ndarray  # [K x 2] int64 (ego node, mate node), empty unless overlap
+    matches: np.ndarray  # [K x 2] int64 (ego node, mate node); empty without overlap
     scores: np.ndarray  # [K] float32 match probabilities of those matches
-    pose: np.ndarray  # [7] mate pose in the ego frame (identity unless overlap)
-    num_inliers: int  # consistent matches found (before the min_inliers decision)
+    pose: np.ndarray  # [7] mate pose in the ego frame (identity when none was found)
+    num_inliers: int  # consistent matches found under the consensus pose
+    covisible_share: float  # num_inliers / objects expected co-visible under that pose
     overlap: bool
-
-
-def _nothing(num_inliers: int = 0) -> GeometricMatches:
-    return GeometricMatches(
-        np.zeros((0, 2), np.int64),
-        np.zeros(0, np.float32),
-        geometry.IDENTITY_POSE.copy(),
-        num_inliers,
-        False,
-    )
 
 
 def geometric_matches(
@@ -66,30 +66,66 @@ def geometric_matches(
     ransac_conf: dict[str, Any] | None = None,
 ) -> GeometricMatches:
     """Verified matches, overlap and pose from positions [N x 3], [M x 3] and probs [N x M]."""
+    return decide(find(ego_positions, mate_positions, probs, conf, ransac_conf), conf)
+
+
+def decide(found: GeometricMatches, conf: dict[str, Any] | None = None) -> GeometricMatches:
+    """Apply the overlap rule (step 4) to the outcome of `find`."""
+    c = {**default_conf, **(conf or {})}
+    overlap = (
+        found.num_inliers >= max(c["min_inliers"], 2)
+        and found.covisible_share >= c["min_covisible_share"]
+    )
+    if overlap:
+        return replace(found, overlap=True)
+    empty = np.zeros((0, 2), np.int64)
+    return replace(found, matches=empty, scores=np.zeros(0, np.float32), overlap=False)
+
+
+def find(
+    ego_positions: np.ndarray,
+    mate_positions: np.ndarray,
+    probs: np.ndarray,
+    conf: dict[str, Any] | None = None,
+    ransac_conf: dict[str, Any] | None = None,
+) -> GeometricMatches:
+    """Steps 1 to 3, with the evidence for step 4 but no decision yet (overlap False)."""
     c = {**default_conf, **(conf or {})}
     ego = np.asarray(ego_positions, np.float64).reshape(-1, 3)
     mate = np.asarray(mate_positions, np.float64).reshape(-1, 3)
     probs = np.asarray(probs, np.float64).reshape(len(ego), len(mate))
+    nothing = GeometricMatches(
+        np.zeros((0, 2), np.int64), np.zeros(0, np.float32), geometry.IDENTITY_POSE.copy(),
+        0, 0.0, False,
+    )  # fmt: skip
     if probs.size == 0:
-        return _nothing()
+        return nothing
     top = np.argsort(-probs, axis=1, kind="stable")[:, : c["candidates_per_node"]]
     rows = np.repeat(np.arange(len(ego)), top.shape[1])
     cols = top.ravel()
     keep = probs[rows, cols] >= c["min_score"]
     rows, cols = rows[keep], cols[keep]
-    if len(rows) < c["min_inliers"]:
-        return _nothing()
-    ransac = {"hypothesis_pool": c["hypothesis_pool"], **(ransac_conf or {})}
+    ransac = {"hypothesis_pool": c["hypothesis_pool"], "min_inliers": 2, **(ransac_conf or {})}
     est = geometry.ransac_pose(
         mate[cols], ego[rows], probs[rows, cols], nodes=(rows, cols), **ransac
     )
-    if est.num_inliers < c["min_inliers"]:
-        return _nothing(est.num_inliers)
+    if est.num_inliers < 2:
+        return nothing
     matches = _assign(ego, mate, probs, est.pose, c["min_score"], ransac_conf)
-    if len(matches) < c["min_inliers"]:
-        return _nothing(len(matches))
     scores = probs[matches[:, 0], matches[:, 1]].astype(np.float32)
-    return GeometricMatches(matches, scores, est.pose, len(matches), True)
+    expected = min(
+        _visible(geometry.transform(est.pose, mate), c).sum(),  # mate objects the ego should see
+        _visible(geometry.inverse_transform(est.pose, ego), c).sum(),  # and the other way
+    )
+    share = len(matches) / max(expected, 1)
+    return GeometricMatches(matches, scores, est.pose, len(matches), share, False)
+
+
+def _visible(points: np.ndarray, c: dict[str, Any]) -> np.ndarray:
+    """Which points [K x 3] of a camera's vehicle frame lie in its field of view and range."""
+    bearing = np.abs(np.arctan2(points[:, 1], points[:, 0]))
+    reach = np.linalg.norm(points[:, :2], axis=1)
+    return (bearing < np.radians(c["view_half_angle_deg"])) & (reach < c["view_range_m"])
 
 
 def _assign(

@@ -325,6 +325,12 @@ def transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.asarray(points, np.float64) @ quaternion_to_matrix(pose[3:7]).T + pose[:3]
 
 
+def inverse_transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points [K x 3] of the ego frame into the frame the [7] pose places: R^T (p - t)."""
+    pose = np.asarray(pose, np.float64)
+    return (np.asarray(points, np.float64) - pose[:3]) @ quaternion_to_matrix(pose[3:7])
+
+
 def combine(
     geometric: RansacResult | None, learned: np.ndarray, min_inliers: int = 3
 ) -> tuple[np.ndarray, str]:

@@ -291,7 +291,7 @@ def tune_decisions(state: dict[str, Any], data_dir: str | Path, config: TrainCon
     """Choose the decision settings on the held-out training towns (never the test split):
     tau of the paper's matcher by the best correspondence F1, and the geometric matcher's
     settings by the best F1 + overlap accuracy. Updates the state; returns both winners."""
-    from nope.evaluate import geomatch_sweep, threshold_sweep
+    from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH, geomatch_sweep, threshold_sweep
 
     pairs = held_out_pairs(data_dir, config)
     model = model_from_checkpoint(state)
@@ -299,7 +299,8 @@ def tune_decisions(state: dict[str, Any], data_dir: str | Path, config: TrainCon
     best_tau = max(sweep, key=lambda row: row["f1"])
     geo = geomatch_sweep(model, pairs)
     best_geo = max(geo, key=lambda row: row["f1"] + row["overlap_accuracy"])
-    chosen = {key: best_geo[key] for key in ("min_score", "min_inliers", "candidates_per_node")}
+    keys = (*GEOMATCH_SEARCH, *GEOMATCH_RULE)
+    chosen = {key: best_geo[key] for key in keys}
     state["model_conf"] = {
         **state["model_conf"],
         "match_threshold": best_tau["threshold"],

@@ -167,8 +167,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(
             f"exported {args.export} ({size / 1e6:.1f} MB); chosen on held-out training towns: "
             f"tau {tau['threshold']} (F1 {tau['f1']:.3f}), geometric matcher min_score "
-            f"{geo['min_score']}, min_inliers {geo['min_inliers']}, candidates_per_node "
-            f"{geo['candidates_per_node']} (F1 {geo['f1']:.3f}, overlap accuracy "
+            f"{geo['min_score']}, candidates_per_node {geo['candidates_per_node']}, "
+            f"min_inliers {geo['min_inliers']}, min_covisible_share "
+            f"{geo['min_covisible_share']} (F1 {geo['f1']:.3f}, overlap accuracy "
             f"{geo['overlap_accuracy']:.3f})"
         )
     return 0

@@ -1,0 +1,99 @@
+"""Geometric matching: consensus matches, overlap evidence and pose (nope.geomatch)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nope.geomatch import decide, find, geometric_matches
+from nope.geometry import inverse_transform, rotation_error_deg, translation_error
+from nope.pose import quaternion_from_yaw
+
+
+def scene(seed: int, shared: int = 8, ego_only: int = 4, mate_only: int = 4):
+    """Two cameras 12 m apart facing the same way; `shared` objects in front of both.
+
+    Returns ego positions [N x 3], mate positions [M x 3], the true pose and the true
+    (ego, mate) index pairs. Positions are exact; noise is added by the tests."""
+    rng = np.random.default_rng(seed)
+    pose = np.r_[12.0, -2.0, 0.0, quaternion_from_yaw(0.3)]
+    common = np.c_[rng.uniform(22, 45, shared), rng.uniform(-8, 8, shared), np.zeros(shared)]
+    ego_extra = np.c_[
+        rng.uniform(4, 10, ego_only), rng.uniform(-3, 3, ego_only), np.zeros(ego_only)
+    ]
+    mate_extra = np.c_[rng.uniform(50, 70, mate_only), rng.uniform(-60, -40, mate_only)]
+    mate_extra = np.c_[mate_extra, np.zeros(mate_only)]
+    ego = np.r_[common, ego_extra]
+    mate = np.r_[inverse_transform(pose, common), mate_extra]
+    truth = np.c_[np.arange(shared), np.arange(shared)]
+    return ego, mate, pose, truth
+
+
+def look_alike_probs(n: int, m: int, truth: np.ndarray, seed: int) -> np.ndarray:
+    """Match probabilities where every true pair scores 0.5 and each ego node also has a
+    look-alike scoring higher (0.7): appearance alone would pick the wrong partner."""
+    rng = np.random.default_rng(seed)
+    probs = rng.uniform(0.0, 0.04, (n, m))
+    for i, j in truth:
+        probs[i, j] = 0.5
+        wrong = (j + 1 + rng.integers(m - 1)) % m
+        probs[i, wrong] = max(probs[i, wrong], 0.7)
+    return probs
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_recovers_the_true_matches_and_pose_despite_higher_scored_look_alikes(seed):
+    ego, mate, pose, truth = scene(seed)
+    rng = np.random.default_rng(100 + seed)
+    ego = ego * (1 + rng.normal(0, 0.01, (len(ego), 1)))  # range noise along the rays
+    mate = mate * (1 + rng.normal(0, 0.01, (len(mate), 1)))
+    probs = look_alike_probs(len(ego), len(mate), truth, seed)
+    out = geometric_matches(ego, mate, probs)
+    assert out.overlap
+    assert {tuple(p) for p in out.matches.tolist()} == {tuple(p) for p in truth.tolist()}
+    np.testing.assert_allclose(out.scores, 0.5)
+    assert translation_error(out.pose, pose) < 0.5
+    assert rotation_error_deg(out.pose, pose) < 1.0
+
+
+def test_a_chance_alignment_of_a_few_look_alikes_is_rejected():
+    """Three look-alikes that happen to fit one pose, while under that pose each camera
+    should also see many more of the other's objects, none of which match."""
+    ego, mate, pose, _ = scene(0, shared=14, ego_only=0, mate_only=0)
+    probs = np.zeros((len(ego), len(mate)))
+    chance = np.array([[0, 0], [1, 1], [2, 2]])
+    probs[chance[:, 0], chance[:, 1]] = 0.9
+    found = find(ego, mate, probs)
+    assert found.num_inliers == 3
+    assert found.covisible_share < 0.4  # 3 of the 14 expected co-visible objects
+    assert not decide(found).overlap
+    out = geometric_matches(ego, mate, probs)
+    assert not out.overlap and out.matches.shape == (0, 2) and out.scores.shape == (0,)
+    # The same three matches are accepted once the rule does not ask for co-visibility.
+    assert decide(found, {"min_covisible_share": 0.0}).overlap
+
+
+def test_too_few_consistent_matches_mean_no_overlap():
+    ego, mate, _, truth = scene(1)
+    probs = np.zeros((len(ego), len(mate)))
+    probs[truth[:2, 0], truth[:2, 1]] = 0.9  # two matches always fit a planar motion
+    assert not geometric_matches(ego, mate, probs).overlap
+    relaxed = geometric_matches(ego, mate, probs, {"min_inliers": 2, "min_covisible_share": 0})
+    assert relaxed.overlap and len(relaxed.matches) == 2
+
+
+@pytest.mark.parametrize("n, m", [(0, 0), (0, 5), (5, 0), (1, 1), (1, 6)])
+def test_empty_and_single_node_graphs_give_no_overlap(n, m):
+    rng = np.random.default_rng(2)
+    ego, mate = rng.uniform(5, 30, (n, 3)), rng.uniform(5, 30, (m, 3))
+    out = geometric_matches(ego, mate, np.ones((n, m)))
+    assert not out.overlap and out.matches.shape == (0, 2)
+    assert np.all(np.isfinite(out.pose))
+
+
+def test_deterministic():
+    ego, mate, _, truth = scene(3)
+    probs = look_alike_probs(len(ego), len(mate), truth, 3)
+    a, b = geometric_matches(ego, mate, probs), geometric_matches(ego, mate, probs)
+    np.testing.assert_array_equal(a.matches, b.matches)
+    np.testing.assert_array_equal(a.pose, b.pose)
