@@ -8,7 +8,15 @@ from helpers import v2x
 from nope.batch import collate
 from nope.dataset import Dataset
 from nope.evaluate import Decisions, score
-from nope.train import TrainConfig, export, load_checkpoint, model_from_checkpoint, train
+from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH
+from nope.train import (
+    TrainConfig,
+    export,
+    load_checkpoint,
+    model_from_checkpoint,
+    train,
+    tune_decisions,
+)
 from v2x.over_codec import codebook_from_state, codebook_to_state, fit_codebook, received
 
 TINY = {"dim": 32, "pose_layers": 1, "consensus_steps": 1}
@@ -52,6 +60,23 @@ def test_export_is_small_and_equivalent(small_dataset, checkpoint, tmp_path):
     with torch.no_grad():
         a, b = full(data)["match_probs"], slim(data)["match_probs"]
     assert torch.allclose(a, b, atol=2e-2)
+
+
+def test_decisions_are_tuned_on_held_out_training_towns(small_dataset, checkpoint):
+    path, config = checkpoint
+    state = load_checkpoint(path)
+    best = tune_decisions(state, small_dataset, config)
+    sweep, geo = state["validation_sweep"], state["validation_geomatch_sweep"]
+    assert best["tau"]["f1"] == max(row["f1"] for row in sweep)
+    objective = [row["f1"] + row["overlap_accuracy"] for row in geo]
+    assert best["geomatch"]["f1"] + best["geomatch"]["overlap_accuracy"] == max(objective)
+    sizes = [len(v) for v in (*GEOMATCH_SEARCH.values(), *GEOMATCH_RULE.values())]
+    assert len(geo) == np.prod(sizes)
+    conf = state["model_conf"]
+    assert conf["match_threshold"] == best["tau"]["threshold"]
+    assert set(conf["geomatch"]) == {*GEOMATCH_SEARCH, *GEOMATCH_RULE}
+    model = model_from_checkpoint(state)  # the tuned settings are valid model settings
+    assert model.conf.geomatch == conf["geomatch"]
 
 
 def test_codec_round_trip_keeps_ids_aligned(small_dataset):
