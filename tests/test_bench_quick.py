@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import codec
-from bench import emulation_sweep, inference, packet_size, rate_distortion, tau_figure
+from bench import ceiling, emulation_sweep, inference, packet_size, rate_distortion, tau_figure
 from nope.dataset import Dataset
 from v2x.over_codec import codebook_to_state, fit_codebook
 
@@ -173,3 +173,26 @@ def test_emulation_sweep(tmp_path, checkpoint):
         assert number(r["latency_p99_ms"]) and number(r["aoi_p50_ms"])
         assert number(r["ego_f1"]) and number(r["ego_pe_median_m"], allow_none=True)
         assert r["packet_bytes_mean"] <= (r["budget"] if r["budget"] != "auto" else 1e9)
+
+
+def test_ceiling(tmp_path, small_dataset, checkpoint):
+    argv = ["--out", str(tmp_path), "--quick", "--data", str(small_dataset)]
+    assert ceiling.main(argv + ["--checkpoint", str(checkpoint)]) == 0
+    result = read(tmp_path / "ceiling.json")
+    assert_png(tmp_path / "ceiling.png")
+    shares = result["share_of_overlapping_pairs_by_true_matches"]
+    assert list(shares) == ["1", "2", "3", "4", "5", "6+"]
+    assert sum(shares.values()) == pytest.approx(1.0)
+    for row in result["oracle_pose_by_true_matches"].values():
+        assert row["pairs"] > 0 and row["pe_median_m"] >= 0 and row["re_median_deg"] >= 0
+    # the best threshold is never worse than rejecting every hard pair
+    assert result["hard_pairs_best_accuracy"] >= result["hard_pairs_always_no_accuracy"]
+    assert 0 <= result["overlap_accuracy_estimate"] <= 1
+
+
+def test_best_threshold_accuracy_known_values():
+    labels = np.array([False, False, True, True])
+    assert ceiling.best_threshold_accuracy(np.array([0.1, 0.2, 0.8, 0.9]), labels) == 1.0
+    assert ceiling.best_threshold_accuracy(np.array([0.9, 0.8, 0.2, 0.1]), labels) == 0.5
+    tied = np.array([0.5, 0.5, 0.5, 0.5])  # no cut separates equal values
+    assert ceiling.best_threshold_accuracy(tied, labels) == 0.5

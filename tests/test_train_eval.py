@@ -7,8 +7,7 @@ from helpers import v2x
 
 from nope.batch import collate
 from nope.dataset import Dataset
-from nope.evaluate import Decisions, score
-from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH
+from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH, Decisions, score
 from nope.train import (
     TrainConfig,
     export,
