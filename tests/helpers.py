@@ -26,3 +26,16 @@ def wait_until(condition, timeout: float = 5.0) -> bool:
             return True
         time.sleep(0.005)
     return condition()
+
+
+def deterministic(max_examples: int):
+    """Hypothesis settings with the same cases on every run, so CI is deterministic."""
+    from hypothesis import HealthCheck, settings
+
+    return settings(
+        max_examples=max_examples,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow],
+    )

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from helpers import deterministic
+from hypothesis import given
 from hypothesis import strategies as st
 
 from codec import (
@@ -201,13 +202,7 @@ def test_edges_flag_with_dropping_fits_and_matches() -> None:
 # --- budgets and dropping ------------------------------------------------------------------
 
 
-@settings(
-    max_examples=200,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow],
-)
+@deterministic(max_examples=200)
 @given(
     n=st.integers(0, 70),
     d=st.sampled_from([1, 8, 33, 384]),
@@ -661,13 +656,7 @@ PCA_BOOKS = {
 }
 
 
-@settings(
-    max_examples=200,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow],
-)
+@deterministic(max_examples=200)
 @given(
     n=st.integers(0, 70),
     d=st.sampled_from([8, 48, 384]),

@@ -12,19 +12,14 @@ import zlib
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from helpers import deterministic
+from hypothesis import given
 from hypothesis import strategies as st
 
 from codec import DecodeError, Packet, decode, encode, fit_pca_codebook, fit_pq_codebook
 from nope.graph import ObservationGraph
 
-FUZZ = settings(
-    max_examples=1000,
-    deadline=None,
-    derandomize=True,  # the same cases on every run, so CI is deterministic
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow],
-)
+FUZZ = deterministic(max_examples=1000)
 HEADER = struct.Struct("<4sBHIIQBHHHI")
 
 
