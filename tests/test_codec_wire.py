@@ -8,7 +8,8 @@ import zlib
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from helpers import deterministic
+from hypothesis import given
 from hypothesis import strategies as st
 
 from codec import QUANTIZERS, decode, encode, encoded_size, fit_pca_codebook, fit_pq_codebook
@@ -141,7 +142,7 @@ def test_header_byte_offsets_match_the_page() -> None:
 # --- size arithmetic -----------------------------------------------------------------------
 
 
-@settings(max_examples=120, deadline=None, derandomize=True, database=None)
+@deterministic(max_examples=120)
 @given(
     n=st.integers(0, 300),
     d=st.sampled_from([1, 3, 16, 100, 255, 256, 384, 1000]),
@@ -182,7 +183,7 @@ def test_pq_body_layout_and_fingerprint_match_the_page() -> None:
     assert body["cb"] == crc == pq.fingerprint
 
 
-@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@deterministic(max_examples=60)
 @given(n=st.integers(0, 300), m=st.sampled_from([1, 2, 8, 16, 48, 96, 384]), wide=st.booleans())
 def test_pq_size_arithmetic_matches_msgpack(n, m, wide) -> None:
     graph = graph_for_test(n + m, n=n, d=384)
