@@ -189,29 +189,19 @@ class Town:
             xy = np.concatenate(points)
             parts.append(self._objects(rng, class_id, xy, np.concatenate(yaws)))
 
-        along_curbs(config.lamp_spacing_m, ROAD_HALF_WIDTH + 0.5, CLASS_ID["pole"], 1.0)
-        along_curbs(
-            100 / max(config.sign_rate_per_100m, 1e-6),
-            ROAD_HALF_WIDTH + 0.8,
-            CLASS_ID["traffic_sign"],
-            15.0,
-            keep=0.8,
-        )
-        along_curbs(
-            100 / max(config.tree_rate_per_100m, 1e-6),
-            ROAD_HALF_WIDTH + 2.6,
-            CLASS_ID["tree"],
-            4.0,
-            keep=0.7,
-        )
-        along_curbs(
-            100 / max(config.bin_rate_per_100m, 1e-6),
-            ROAD_HALF_WIDTH + 3.3,
-            CLASS_ID["bin"],
-            20.0,
-            keep=0.7,
-        )
-        along_curbs(6.0, PARKING_OFFSET, CLASS_ID["car"], 0.3, keep=config.parked_car_probability)
+        def per_100m(rate: float) -> float:
+            return 100 / max(rate, 1e-6)
+
+        # class, spacing (m), lateral offset from the lane centre (m), jitter (m), share kept
+        curb_rows = [
+            ("pole", config.lamp_spacing_m, ROAD_HALF_WIDTH + 0.5, 1.0, 1.0),
+            ("traffic_sign", per_100m(config.sign_rate_per_100m), ROAD_HALF_WIDTH + 0.8, 15.0, 0.8),
+            ("tree", per_100m(config.tree_rate_per_100m), ROAD_HALF_WIDTH + 2.6, 4.0, 0.7),
+            ("bin", per_100m(config.bin_rate_per_100m), ROAD_HALF_WIDTH + 3.3, 20.0, 0.7),
+            ("car", 6.0, PARKING_OFFSET, 0.3, config.parked_car_probability),  # parked
+        ]
+        for name, spacing, offset, jitter, keep in curb_rows:
+            along_curbs(spacing, offset, CLASS_ID[name], jitter, keep)
         # traffic lights on the four corners of intersections with three or more roads
         corners = []
         for k, node in enumerate(self.nodes):
