@@ -199,7 +199,7 @@ def _refit_planar(
     a, b, wk = src[keep, :2], dst[keep, :2], w[keep]
     ca, cb = cov_src[keep, :2, :2], cov_dst[keep, :2, :2]
     x = np.array([np.arctan2(r[1, 0], r[0, 0]), t[0], t[1]])
-    for _ in range(10):
+    for _ in range(6):  # Gauss-Newton from a good start converges in a few steps
         cos, sin = np.cos(x[0]), np.sin(x[0])
         rot = np.array([[cos, -sin], [sin, cos]])
         info = np.linalg.inv(cb + rot @ ca @ rot.T) * wk[:, None, None]  # [K x 2 x 2]
@@ -212,7 +212,7 @@ def _refit_planar(
         gradient = (jt_info @ residual[:, :, None]).sum(0)[:, 0]
         step = np.linalg.solve(hessian + 1e-9 * np.eye(3), -gradient)
         x = x + step
-        if np.abs(step).max() < 1e-7:
+        if np.abs(step).max() < 1e-6:  # radians and metres
             break
     cos, sin = np.cos(x[0]), np.sin(x[0])
     rot = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
