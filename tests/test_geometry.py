@@ -228,3 +228,33 @@ def test_combine_prefers_geometry_with_three_inliers():
     np.testing.assert_allclose(pose, [1, 2, 3, 1, 0, 0, 0])
     assert combine(None, learned)[1] == "learned"
     assert combine(geo, learned, min_inliers=4)[1] == "learned"
+
+
+def test_point_covariance_is_long_along_the_ray_and_thin_across():
+    from nope.geometry import point_covariance
+
+    points = np.array([[30.0, 0.0, 0.0], [0.0, 10.0, 0.0]])
+    conf = {"depth_rel_sigma": 0.05, "bearing_sigma_deg": 0.3, "noise_floor_m": 0.0}
+    cov = point_covariance(points, conf)
+    np.testing.assert_allclose(cov[0, 0, 0], (0.05 * 30) ** 2)  # along the ray: 5 % of range
+    np.testing.assert_allclose(cov[0, 1, 1], (np.radians(0.3) * 30) ** 2)  # across it
+    np.testing.assert_allclose(cov[1, 1, 1], (0.05 * 10) ** 2)
+    np.testing.assert_allclose(cov, np.swapaxes(cov, 1, 2))
+
+
+def test_mahalanobis_matches_an_explicit_inverse():
+    from nope.geometry import mahalanobis2, point_covariance
+
+    rng = np.random.default_rng(8)
+    src, dst = road_scene(rng, 7), road_scene(rng, 7)
+    cov_src, cov_dst = point_covariance(src), point_covariance(dst)
+    poses = [random_pose(rng, planar=True) for _ in range(3)]
+    r = np.stack([quaternion_to_matrix(p[3:]) for p in poses])
+    t = np.stack([p[:3] for p in poses])
+    got = mahalanobis2(r, t, src, dst, cov_src, cov_dst)
+    assert got.shape == (3, 7)
+    for h in range(3):
+        for k in range(7):
+            d = r[h] @ src[k] + t[h] - dst[k]
+            s = cov_dst[k] + r[h] @ cov_src[k] @ r[h].T
+            assert got[h, k] == pytest.approx(d @ np.linalg.inv(s) @ d, rel=1e-9)
