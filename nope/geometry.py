@@ -29,8 +29,8 @@ Refinement. The best hypothesis' inliers are refit, and the inliers re-chosen, u
 translation under the covariances above, by Gauss-Newton; weighting each match by its
 covariance is what makes it accurate, since two views of one object disagree mostly along
 the two viewing rays. On oracle correspondences of the default world's test split (pairs with
-at least 3) it gives a median 0.66 m / 0.59 deg, against 1.67 m / 2.15 deg for an isotropic
-6-DoF fit. "rigid" (with rigid3, for worlds with slopes): iteratively reweighted 6-DoF
+at least 3) it gives a median 0.70 m / 0.62 deg, against 1.67 m / 2.15 deg for the
+isotropic threshold and 6-DoF fit used before (bench/ceiling.py). "rigid" (with rigid3, for worlds with slopes): iteratively reweighted 6-DoF
 weighted Kabsch (weights: match score x a Cauchy factor on the Mahalanobis distance), falling
 back to the yaw solver when the inliers are (nearly) collinear, where roll about their line is
 unobservable.
