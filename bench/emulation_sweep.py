@@ -14,7 +14,8 @@ on every teammate packet it receives. The run is a subprocess, `python -m v2x em
 - latency p99: capture to arrival at the ego (latency_ms.p99);
 - age of information p50 (age_of_information_ms.p50): now minus the capture time of the
   newest packet the ego holds from a teammate, sampled on a 10 ms grid;
-- the ego's F1 and median position error (ego.f1, ego.pe_median_m);
+- the ego's F1 (None when no true correspondence arrived: small fleets may share no
+  object) and median position error (ego.f1, ego.pe_median_m);
 - mean packet bytes offered and the budget the vehicles used.
 
 More than 24 vehicles need a larger world: when N exceeds the default 24 connected
@@ -148,7 +149,8 @@ def figures(r: dict[str, Any]) -> dict[str, Any]:
         "aoi_p50_ms": aoi.get("p50"),
         "aoi_p95_ms": aoi.get("p95"),
         "ego_pairs": ego.get("pairs"),
-        "ego_f1": ego.get("f1"),
+        "ego_f1": ego.get("f1"),  # None when no true correspondence arrived
+        "ego_true_matches": ego.get("tp", 0) + ego.get("fn", 0),
         "ego_overlap_accuracy": ego.get("overlap_accuracy"),
         "ego_pe_median_m": ego.get("pe_median_m"),
         "skipped_frames": sum(v.get("skipped_frames", 0) for v in r.get("vehicles", {}).values()),

@@ -2,10 +2,13 @@
 
     python -m bench.rate_distortion --out DIR [--quick] [--data DIR] [--checkpoint CKPT]
                                     [--max-pairs 400] [--budgets 256,512,...] [--threads 2]
+                                    [--pq-subvectors 48]
 
-For every quantizer in codec.QUANTIZERS (at run time; "pca" needs the checkpoint's
-codebook) forced at each budget from 256 B to 64 KiB (powers of two), and for the codec's
-automatic choice at the same budgets, the teammate graphs of the test pairs cross the codec
+For every quantizer in codec.QUANTIZERS (at run time; "pca" uses the checkpoint's codebook,
+"pq" one of --pq-subvectors sub-vectors fitted on the train split here, since the shipped
+checkpoint carries none) forced at each budget from 256 B to 64 KiB (powers of two), and for
+the codec's automatic choice at the same budgets (with the checkpoint's codebook only, as
+the emulator's vehicles have it), the teammate graphs of the test pairs cross the codec
 (v2x.over_codec.receive_all: where a quantizer cannot fit every node the codec drops nodes,
 least useful first) and NOPE scores the pairs as received (nope.evaluate.nope_decisions,
 score), the flow of `v2x evaluate`. The reference is float32 with no budget.
@@ -101,26 +104,38 @@ def saturation(pairs, quantizer: str, book) -> int | None:
         return None
 
 
-def curve_names(book) -> tuple[list[str], dict[str, str]]:
+def curve_names(books: dict) -> tuple[list[str], dict[str, str]]:
     """Every quantizer of codec.QUANTIZERS the run can use, then auto; and the skipped."""
     import codec
 
+    reasons = {
+        "pca": "the checkpoint carries no PCA codebook",
+        "pq": "no PQ codebook (--pq-subvectors 0)",
+    }
     names, skipped = [], {}
     for q in codec.QUANTIZERS:
-        if q == "pca" and book is None:
-            skipped[q] = "the checkpoint carries no PCA codebook"
+        if q in reasons and books.get(q) is None:
+            skipped[q] = reasons[q]
         else:
             names.append(q)
     return names + [AUTO], skipped
 
 
-def sweep(model, pairs, budgets, book, log=print) -> tuple[dict, dict, dict]:
-    """(reference point, {curve: [points]}, {curve: reason skipped})."""
+def curve_book(name: str, books: dict):
+    """The codebook a curve's packets use: its own for pca and pq; for auto the checkpoint's
+    PCA codebook only, as the vehicles of the emulator have it; none for the rest."""
+    return books.get("pca") if name == AUTO else books.get(name)
+
+
+def sweep(model, pairs, budgets, books: dict, log=print) -> tuple[dict, dict, dict]:
+    """(reference point, {curve: [points]}, {curve: reason skipped}); books: {"pca": ...,
+    "pq": ...}, each a codebook or None."""
     sent_true = sum(len(p.correspondences()) for p in pairs)
-    reference = evaluate_point(model, pairs, sent_true, None, "float32", book)
-    names, skipped = curve_names(book)
+    reference = evaluate_point(model, pairs, sent_true, None, "float32", None)
+    names, skipped = curve_names(books)
     curves: dict[str, list[dict]] = {}
     for name in names:
+        book = curve_book(name, books)
         full = saturation(pairs, name, book)
         points: list[dict] = []
         saturated: dict | None = None
@@ -243,6 +258,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-pairs", type=int, help="pairs, spread over the split (default 400)")
     parser.add_argument("--budgets", help="comma-separated bytes (default 256 .. 65536)")
     parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="relative, 0.01")
+    parser.add_argument(
+        "--pq-subvectors",
+        type=int,
+        default=None,
+        help="PQ codebook fitted on the train split for the pq curve (default 48; 0: none)",
+    )
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="torch seed")
     args = parser.parse_args(argv)
@@ -251,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     from bench.plots import bytes_label, print_machine, write_json
     from nope.dataset import Dataset
     from nope.inference import load_model
-    from v2x.over_codec import codebook_from_state
+    from v2x.over_codec import PQ_SUBVECTORS, codebook_from_state, fit_pq
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -265,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as error:
         print(f"rate_distortion: error: {error}", file=sys.stderr)
         return 2
-    book = codebook_from_state(state["codebook"]) if "codebook" in state else None
+    books = {"pca": codebook_from_state(state["codebook"]) if "codebook" in state else None}
     start = time.time()
     with contextlib.ExitStack() as stack:
         data = args.data
@@ -277,13 +298,17 @@ def main(argv: list[str] | None = None) -> int:
         count = min(wanted, len(dataset))
         # spread over the whole split (every town), not its first town's pairs
         pairs = [dataset[int(k)] for k in np.linspace(0, len(dataset) - 1, count).round()]
+        subvectors = PQ_SUBVECTORS if args.pq_subvectors is None else args.pq_subvectors
+        books["pq"] = None
+        if subvectors:  # fitted here: the shipped checkpoint carries PCA only
+            books["pq"] = fit_pq(Dataset(data, "train"), subvectors)
     print(
         f"{count} {args.split} pairs (evenly spaced over the split) of {data}, "
         f"{len(budgets)} budgets "
         f"({bytes_label(budgets[0])} .. {bytes_label(budgets[-1])}), checkpoint "
         f"{args.checkpoint or 'shipped default'}"
     )
-    reference, curves, skipped = sweep(model, pairs, budgets, book)
+    reference, curves, skipped = sweep(model, pairs, budgets, books)
     result = verdict(reference, curves, args.tolerance)
     print_tables(curves, budgets)
     for name, reason in skipped.items():
@@ -315,7 +340,8 @@ def main(argv: list[str] | None = None) -> int:
             "split": args.split,
             "pairs": count,
             "checkpoint": str(args.checkpoint or "shipped default"),
-            "pca_codebook": book is not None,
+            "pca_codebook": books["pca"] is not None,
+            "pq_subvectors": books["pq"].subvectors if books["pq"] is not None else None,
             "budgets": list(budgets),
             "reference": reference,
             "curves": curves,

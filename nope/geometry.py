@@ -25,15 +25,15 @@ squared Mahalanobis distance is below `inlier_chi2` (99 % of chi^2 with 3 degree
 Hypotheses are scored by MSAC on that distance, weighted by the match scores.
 
 Refinement. The best hypothesis' inliers are refit, and the inliers re-chosen, up to
-`refine_iters` times. "planar" (with yaw2): the maximum-likelihood yaw and ground-plane
-translation under the covariances above, by Gauss-Newton; weighting each match by its
-covariance is what makes it accurate, since two views of one object disagree mostly along
-the two viewing rays. On oracle correspondences of the default world's test split (pairs with
-at least 3) it gives a median 0.70 m / 0.62 deg, against 1.67 m / 2.15 deg for the
-isotropic threshold and 6-DoF fit used before (bench/ceiling.py). "rigid" (with rigid3, for worlds with slopes): iteratively reweighted 6-DoF
-weighted Kabsch (weights: match score x a Cauchy factor on the Mahalanobis distance), falling
-back to the yaw solver when the inliers are (nearly) collinear, where roll about their line is
-unobservable.
+`refine_iters` times. With yaw2, the maximum-likelihood yaw and ground-plane translation
+under the covariances above, by Gauss-Newton; weighting each match by its covariance is what
+makes it accurate, since two views of one object disagree mostly along the two viewing rays.
+On the true correspondences of the default world's test split (pairs with at least 3) it
+gives a median 0.70 m / 0.62 deg, against 1.67 m / 2.15 deg for the isotropic threshold and
+6-DoF fit used before (bench/ceiling.py). With rigid3 (for worlds with slopes), iteratively
+reweighted 6-DoF weighted Kabsch (weights: match score x a Cauchy factor on the Mahalanobis
+distance), falling back to the yaw solver when the inliers are (nearly) collinear, where
+roll about their line is unobservable.
 """
 
 from __future__ import annotations

@@ -81,7 +81,8 @@ def test_rate_distortion(tmp_path, small_dataset, checkpoint):
     assert budgets == sorted(budgets) and budgets[0] == 256 and budgets[-1] == 65536
     expected = set(codec.QUANTIZERS) | {"auto"}
     assert set(result["curves"]) | set(result["skipped_curves"]) == expected
-    assert {"float32", "float16", "int8", "int4", "sign", "pca"} <= set(result["curves"])
+    assert {"float32", "float16", "int8", "int4", "sign", "pca", "pq"} <= set(result["curves"])
+    assert result["pq_subvectors"] == 48
     reference = result["reference"]
     assert reference["quantizer"] == "float32" and reference["budget"] is None
     for name, points in result["curves"].items():
@@ -171,7 +172,10 @@ def test_emulation_sweep(tmp_path, checkpoint):
         assert r["error"] is None
         assert 0 <= r["delivered_ratio"] <= 1 and r["offered_packets"] > 0
         assert number(r["latency_p99_ms"]) and number(r["aoi_p50_ms"])
-        assert number(r["ego_f1"]) and number(r["ego_pe_median_m"], allow_none=True)
+        assert number(r["ego_pe_median_m"], allow_none=True)
+        # F1 is undefined, hence None, exactly when no true correspondence arrived
+        assert (r["ego_f1"] is None) == (r["ego_true_matches"] == 0)
+        assert r["ego_f1"] is None or 0 <= r["ego_f1"] <= 1
         assert r["packet_bytes_mean"] <= (r["budget"] if r["budget"] != "auto" else 1e9)
 
 

@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from nope.metrics import MatchCounts
+
 STOP_TIMEOUT_S = 5.0  # a child gets this long to exit by itself before terminate, then kill
 # Between "all ready" and step 0: liveliness news reaches everyone, and the start-up work
 # that goes on after "ready" settles (with 0.5 s, 20 vehicles on a busy 2-core machine saw
@@ -50,6 +52,11 @@ Printer = Callable[[str], None]
 
 
 # ------------------------------------------------------------------ options and children
+
+
+def _fmt(value: Any, spec: str = ".1f") -> str:
+    """A figure for a report line, "-" when it could not be measured."""
+    return "-" if value is None else format(value, spec)
 
 
 @dataclass
@@ -389,10 +396,12 @@ class Report:
 
     # -- derived figures
 
-    def f1(self) -> float:
-        p = self.tp / (self.tp + self.fp) if self.tp + self.fp else 0.0
-        r = self.tp / (self.tp + self.fn) if self.tp + self.fn else 0.0
-        return 2 * p * r / (p + r) if p + r else 0.0
+    def f1(self) -> float | None:
+        """None while no true correspondence has arrived: recall, hence F1, is undefined
+        (small fleets may never see a common object)."""
+        if self.tp + self.fn == 0:
+            return None
+        return MatchCounts(self.tp, self.fp, self.fn).f1
 
     def rx_bps(self, since: float, until: float) -> float:
         span = max(until - since, 1e-9)
@@ -405,7 +414,7 @@ class Report:
             f"[{now:6.1f} s] sent {sent}  delivered {self.delivered_packets}  "
             f"drops q {self.drops['queue']} l {self.drops['loss']} "
             f"dec {self.drops['decode']}  rx {self.rx_bps(now - 1, now) / 1e6:.2f} Mbit/s  "
-            f"pairs {self.pairs} (skipped {skipped})  F1 {self.f1():.3f}"
+            f"pairs {self.pairs} (skipped {skipped})  F1 {_fmt(self.f1(), '.3f')}"
         )
 
     def age_of_information(self, end: float) -> list[float]:
@@ -515,9 +524,6 @@ class Report:
 def summary_text(r: dict[str, Any]) -> str:
     """The human summary printed at the end of a run."""
 
-    def fmt(value: Any, spec: str = ".1f") -> str:
-        return "-" if value is None else format(value, spec)
-
     c, d, e, lat = r["channel"], r["drops"], r["ego"], r["latency_ms"]
     left = ", ".join(f"{x['vehicle']} at {x['t']:.1f} s" for x in r["membership"]["left"])
     skipped = sum(v["skipped_frames"] for v in r["vehicles"].values())
@@ -531,13 +537,13 @@ def summary_text(r: dict[str, Any]) -> str:
         f"  receiver  ego {c['receiver']}: {c['throughput_bps'] / 1e6:.3f} Mbit/s mean, "
         f"{c['max_window_throughput_bps'] / 1e6:.3f} Mbit/s in the busiest 1 s",
         f"  drops     queue {d['queue']}, loss {d['loss']}, decode {d['decode']}",
-        f"  latency   p50 {fmt(lat['p50'])} ms, p95 {fmt(lat['p95'])} ms, "
-        f"p99 {fmt(lat['p99'])} ms; age of information p50 "
-        f"{fmt(r['age_of_information_ms']['p50'])} ms",
+        f"  latency   p50 {_fmt(lat['p50'])} ms, p95 {_fmt(lat['p95'])} ms, "
+        f"p99 {_fmt(lat['p99'])} ms; age of information p50 "
+        f"{_fmt(r['age_of_information_ms']['p50'])} ms",
         f"  ego       {e['pairs']} pairs scored (skipped {sum(e['skipped_pairs'].values())}), "
-        f"overlap accuracy {fmt(e['overlap_accuracy'], '.3f')}, F1 {e['f1']:.3f}, "
-        f"PE median {fmt(e['pe_median_m'], '.2f')} m, RE median "
-        f"{fmt(e['re_median_deg'], '.2f')} deg",
+        f"overlap accuracy {_fmt(e['overlap_accuracy'], '.3f')}, F1 {_fmt(e['f1'], '.3f')}, "
+        f"PE median {_fmt(e['pe_median_m'], '.2f')} m, RE median "
+        f"{_fmt(e['re_median_deg'], '.2f')} deg",
         f"  vehicles  {len(r['vehicles'])} seen, {skipped} frames skipped (late), {unsent} "
         f"not encodable; left during the run: {left or 'none'}",
     ]

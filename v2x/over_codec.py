@@ -5,7 +5,7 @@ evaluating at a given quantizer or budget.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -18,17 +18,40 @@ from nope.dataset import PairRecord, true_correspondences
 TRAIN_BUDGETS = (256, 65536)
 PCA_CODEBOOK_ID = 1
 PCA_DIM = 64
+PQ_CODEBOOK_ID = 2  # a product-quantization codebook, for benchmarks
+PQ_SUBVECTORS = 48  # one byte per 8 dims: the rate of sign, with about 2/3 of its error
 
 
-def fit_codebook(pairs: Iterable[PairRecord], max_rows: int = 50_000) -> codec.Codebook:
-    """PCA codebook of the training features (stored with the model, named in packets)."""
+def training_features(pairs: Iterable[PairRecord], max_rows: int = 50_000) -> np.ndarray:
+    """Teammate features of the first pairs, about `max_rows` of them: [R x D]."""
     rows, count = [], 0
     for pair in pairs:
         rows.append(pair.mate.features)
         count += len(pair.mate.features)
         if count >= max_rows:
             break
-    return codec.fit_pca_codebook(np.concatenate(rows), PCA_DIM, PCA_CODEBOOK_ID)
+    return np.concatenate(rows)
+
+
+def fit_codebook(pairs: Iterable[PairRecord], max_rows: int = 50_000) -> codec.Codebook:
+    """PCA codebook of the training features (stored with the model, named in packets)."""
+    return codec.fit_pca_codebook(training_features(pairs, max_rows), PCA_DIM, PCA_CODEBOOK_ID)
+
+
+def fit_pq(
+    pairs: Iterable[PairRecord], subvectors: int = PQ_SUBVECTORS, max_rows: int = 50_000
+) -> codec.PQCodebook:
+    """Product-quantization codebook of the training features."""
+    features = training_features(pairs, max_rows)
+    return codec.fit_pq_codebook(features, subvectors, PQ_CODEBOOK_ID)
+
+
+def as_registry(book) -> dict[int, codec.Codebook | codec.PQCodebook] | None:
+    """{id: codebook} for decode, from None, one codebook or a sequence of them."""
+    if book is None:
+        return None
+    books = [book] if isinstance(book, codec.Codebook | codec.PQCodebook) else list(book)
+    return {b.id: b for b in books}
 
 
 def codebook_to_state(book: codec.Codebook) -> dict:
@@ -45,15 +68,14 @@ def received(
     pair: PairRecord,
     budget: int | None = None,
     quantizer: str | None = None,
-    book: codec.Codebook | None = None,
+    book: codec.Codebook | codec.PQCodebook | Sequence | None = None,
 ) -> tuple[PairRecord, int]:
     """The pair after the teammate's graph crossed the codec, and the packet's size.
 
     Nodes the codec dropped leave the graph with their object ids, and the overlap label
     is recomputed from what actually arrived."""
     packet = codec.encode(pair.mate, budget=budget, quantizer=quantizer, codebook=book)
-    codebooks = {book.id: book} if book is not None else None
-    decoded = codec.decode(packet, codebooks=codebooks)
+    decoded = codec.decode(packet, codebooks=as_registry(book))
     mate_ids = np.asarray(pair.mate_object_ids)[decoded.node_index]
     overlap = bool(len(true_correspondences(pair.ego_object_ids, mate_ids)))
     return replace(
@@ -84,7 +106,10 @@ def training_augment(book: codec.Codebook | None, share: float = 0.5):
 
 
 def receive_all(
-    pairs: list[PairRecord], budget: int | None, quantizer: str | None, book: codec.Codebook | None
+    pairs: list[PairRecord],
+    budget: int | None,
+    quantizer: str | None,
+    book: codec.Codebook | codec.PQCodebook | Sequence | None,
 ) -> tuple[list[PairRecord], list[int]]:
     """Every pair as received, and each teammate packet's size in bytes."""
     out, sizes = [], []
