@@ -9,7 +9,8 @@ observed (the graph it would send). Per frame:
 
 - measured: the rendered image as JPEG (quality 90) and PNG (cv2.imencode), and the NOPE
   graph through codec.encode under every quantizer in codec.QUANTIZERS (no budget, so
-  every node travels; "pca" uses the checkpoint's codebook, or one fitted on this world);
+  every node travels; "pca" uses the checkpoint's codebook, or one fitted on this world,
+  "pq" one of 48 sub-vectors fitted on this world);
 - computed: the raw BGR frame; SuperGlue-style keypoints (2048 x (2 float32 coordinates +
   1 float32 score + 256-d float32 descriptor)); a CoViS-Net-style token grid (128 tokens x
   24 channels, float16);
@@ -104,6 +105,18 @@ def pca_codebook(checkpoint: str | None, graphs):
     rows = np.concatenate([g.features for g in graphs if g.num_nodes])
     k = min(PCA_DIM, *rows.shape)
     return codec.fit_pca_codebook(rows, k, PCA_CODEBOOK_ID), f"fitted on {len(rows)} features"
+
+
+def pq_codebook(graphs):
+    """A PQ codebook (v2x.over_codec.PQ_SUBVECTORS sub-vectors) fitted on `graphs`; as for
+    PCA, the size of a packet depends only on the number of sub-vectors."""
+    import codec
+    from codec.codebook import PQ_MAX_CENTROIDS
+    from v2x.over_codec import PQ_CODEBOOK_ID, PQ_SUBVECTORS
+
+    rows = np.concatenate([g.features for g in graphs if g.num_nodes])
+    centroids = min(PQ_MAX_CENTROIDS, len(rows))
+    return codec.fit_pq_codebook(rows, PQ_SUBVECTORS, PQ_CODEBOOK_ID, centroids=centroids)
 
 
 def graph_sizes(observations, book) -> tuple[dict[str, list[int]], dict[str, str]]:
@@ -207,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     png = [len(cv2.imencode(".png", im)[1]) for im in images]
     height, width = images[0].shape[:2]
     book, book_source = pca_codebook(args.checkpoint, all_graphs)
-    sizes, skipped = graph_sizes(observations, book)
+    sizes, skipped = graph_sizes(observations, [book, pq_codebook(all_graphs)])
     nodes = [o.graph.num_nodes for o in observations]
     rows = [
         row("image_raw", f"raw image {width}x{height} BGR", "computed", [width * height * 3]),

@@ -60,12 +60,12 @@ def test_packet_size(tmp_path):
         assert row["transmission_ms"] == pytest.approx(row["bytes_mean"] * 8 / 7.2e6 * 1e3)
         assert row["teammates_at_10hz"] == math.floor(7.2e6 / (8 * row["bytes_mean"] * 10))
         assert row["bytes_min"] <= row["bytes_mean"] <= row["bytes_max"]
-    for quantizer in codec.QUANTIZERS:
-        assert quantizer in result["quantizers"] or quantizer in result["skipped_quantizers"]
+    assert set(result["quantizers"]) == set(codec.QUANTIZERS)  # pca and pq included
     assert sizes["image_raw"] > sizes["image_png"] and sizes["image_raw"] > sizes["image_jpeg90"]
     assert sizes["image_jpeg90"] > sizes["graph_int8"]
     chain = ["graph_float32", "graph_float16", "graph_int8", "graph_int4", "graph_sign"]
     assert all(sizes[a] > sizes[b] for a, b in zip(chain, chain[1:]))
+    assert sizes["graph_int4"] > sizes["graph_pq"] > sizes["graph_sign"]  # 192 > 48 > 48 B
     assert sizes["superglue_keypoints"] == 2048 * (2 + 1 + 256) * 4
     assert sizes["covisnet_tokens"] == 128 * 24 * 2
     assert sizes["covisnet_paper"] == 750_000 and sizes["nope_paper"] == 27_000
