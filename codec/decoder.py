@@ -137,13 +137,16 @@ def _features(body: dict, n: int, k: int, scalar: str) -> np.ndarray:
     """Dequantized [n x k] features (or PCA coefficients) of scalar quantizer `scalar`."""
     specs: dict[str, Spec] = layout(scalar, n, k)
     arrays = {key: _array(body, key, (dtype,), shape) for key, (dtype, shape) in specs.items()}
-    if scalar in ("float32", "float16") and not np.isfinite(arrays["feat"]).all():
-        raise DecodeError("features contain NaN or inf")
     if "scale" in arrays:
         scale = arrays["scale"]
         if not (np.isfinite(scale).all() and (scale >= 0).all()):
             raise DecodeError("scales must be finite and >= 0")
-    return dequantize(scalar, arrays, k)
+    features = dequantize(scalar, arrays, k)
+    # Checked after the cast to float32: float16 -> float32 keeps NaN and inf, and the
+    # float32 check is several times faster than the float16 one.
+    if scalar in ("float32", "float16") and not np.isfinite(features).all():
+        raise DecodeError("features contain NaN or inf")
+    return features
 
 
 def _pq_features(body: dict, n: int, codebook: PQCodebook) -> np.ndarray:
