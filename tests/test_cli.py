@@ -42,3 +42,18 @@ def test_bad_input_exits_non_zero_with_a_named_problem(tmp_path):
     assert result.returncode == 2 and "argument --pairs" in result.stderr
     result = v2x("dataset", "--out", tmp_path / "y", "--pairs", 5, "--config", tmp_path / "no")
     assert result.returncode == 2 and "not found" in result.stderr
+
+
+def test_bench_passes_everything_after_the_name_to_the_benchmark():
+    from v2x.cli import bench_argv, build_parser
+
+    parser = build_parser()
+    for argv in (
+        ["bench", "ceiling", "--out", "x", "--", "--data", "d"],
+        ["bench", "ceiling", "--out", "x", "--data", "d"],
+        ["bench", "--out", "x", "ceiling", "--data", "d"],
+    ):
+        got = bench_argv(parser.parse_args(argv))
+        assert "--" not in got and got[-2:] == ["--data", "d"]
+        last_out = len(got) - 1 - got[::-1].index("--out")  # argparse keeps the last
+        assert got[last_out + 1] == "x"

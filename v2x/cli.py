@@ -206,9 +206,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_argv(args: argparse.Namespace) -> list[str]:
+    """The benchmark's own argv. Everything after NAME reaches it (argparse.REMAINDER) but
+    "--" separators (benchmarks take no positional arguments); a later --out there overrides
+    the one given before NAME, since argparse keeps the last."""
+    extra = [arg for arg in args.extra if arg != "--"]
+    return ["--out", args.out] + (["--quick"] if args.quick else []) + extra
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     module = BENCHMARKS[args.name]
-    argv = ["--out", args.out] + (["--quick"] if args.quick else []) + args.extra
+    argv = bench_argv(args)
     saved = sys.argv
     sys.argv = [module] + argv
     try:
