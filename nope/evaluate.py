@@ -201,7 +201,9 @@ def geomatch_sweep(
     rows = []
     for setting in _grid(search):
         found = [
-            geomatch.find(pair.ego.positions, pair.mate.positions, p, setting)
+            geomatch.geometric_matches(
+                pair.ego.positions, pair.mate.positions, p, setting, decided=False
+            )
             for pair, p in zip(pairs, probs)
         ]
         for decision in _grid(rule):

@@ -64,13 +64,18 @@ def geometric_matches(
     probs: np.ndarray,
     conf: dict[str, Any] | None = None,
     ransac_conf: dict[str, Any] | None = None,
+    decided: bool = True,
 ) -> GeometricMatches:
-    """Verified matches, overlap and pose from positions [N x 3], [M x 3] and probs [N x M]."""
-    return decide(find(ego_positions, mate_positions, probs, conf, ransac_conf), conf)
+    """Verified matches, overlap and pose from positions [N x 3], [M x 3] and probs [N x M].
+
+    decided=False stops before the overlap rule (step 4): the matches and the evidence for
+    it, with overlap False, so that a sweep can try many rules on one search (`decide`)."""
+    found = _find(ego_positions, mate_positions, probs, conf, ransac_conf)
+    return decide(found, conf) if decided else found
 
 
 def decide(found: GeometricMatches, conf: dict[str, Any] | None = None) -> GeometricMatches:
-    """Apply the overlap rule (step 4) to the outcome of `find`."""
+    """Apply the overlap rule (step 4) to an undecided outcome."""
     c = {**default_conf, **(conf or {})}
     overlap = (
         found.num_inliers >= max(c["min_inliers"], 2)
@@ -82,13 +87,7 @@ def decide(found: GeometricMatches, conf: dict[str, Any] | None = None) -> Geome
     return replace(found, matches=empty, scores=np.zeros(0, np.float32), overlap=False)
 
 
-def find(
-    ego_positions: np.ndarray,
-    mate_positions: np.ndarray,
-    probs: np.ndarray,
-    conf: dict[str, Any] | None = None,
-    ransac_conf: dict[str, Any] | None = None,
-) -> GeometricMatches:
+def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricMatches:
     """Steps 1 to 3, with the evidence for step 4 but no decision yet (overlap False)."""
     c = {**default_conf, **(conf or {})}
     ego = np.asarray(ego_positions, np.float64).reshape(-1, 3)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nope.geomatch import decide, find, geometric_matches
+from nope.geomatch import decide, geometric_matches
 from nope.geometry import inverse_transform, rotation_error_deg, translation_error
 from nope.pose import quaternion_from_yaw
 
@@ -63,7 +63,7 @@ def test_a_chance_alignment_of_a_few_look_alikes_is_rejected():
     probs = np.zeros((len(ego), len(mate)))
     chance = np.array([[0, 0], [1, 1], [2, 2]])
     probs[chance[:, 0], chance[:, 1]] = 0.9
-    found = find(ego, mate, probs)
+    found = geometric_matches(ego, mate, probs, decided=False)
     assert found.num_inliers == 3
     assert found.covisible_share < 0.4  # 3 of the 14 expected co-visible objects
     assert not decide(found).overlap
