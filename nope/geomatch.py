@@ -33,7 +33,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from nope import geometry
-from nope.pose import quaternion_to_matrix
+from nope.pose import inverse_transform_points, quaternion_to_matrix, transform_points
 
 default_conf: dict[str, Any] = {
     "candidates_per_node": 3,  # each ego node proposes its best-scored mate nodes
@@ -113,8 +113,8 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
     matches = _assign(ego, mate, probs, est.pose, c["min_score"], ransac_conf)
     scores = probs[matches[:, 0], matches[:, 1]].astype(np.float32)
     expected = min(
-        _visible(geometry.transform(est.pose, mate), c).sum(),  # mate objects the ego should see
-        _visible(geometry.inverse_transform(est.pose, ego), c).sum(),  # and the other way
+        _visible(transform_points(est.pose, mate), c).sum(),  # mate objects the ego should see
+        _visible(inverse_transform_points(est.pose, ego), c).sum(),  # and the other way
     )
     share = len(matches) / max(expected, 1)
     return GeometricMatches(matches, scores, est.pose, len(matches), share, False)

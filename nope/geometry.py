@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from nope.pose import matrix_to_quaternion, quaternion_to_matrix
+from nope.pose import matrix_to_quaternion
 
 IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
@@ -317,18 +317,6 @@ def chordal_error(q: np.ndarray, q_gt: np.ndarray) -> np.ndarray:
     q, q_gt = _quaternions(q), _quaternions(q_gt)
     d2 = np.minimum(((q - q_gt) ** 2).sum(-1), ((q + q_gt) ** 2).sum(-1))
     return 2.0 * d2 * (4.0 - d2)
-
-
-def transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a [7] pose to points [K x 3]."""
-    pose = np.asarray(pose, np.float64)
-    return np.asarray(points, np.float64) @ quaternion_to_matrix(pose[3:7]).T + pose[:3]
-
-
-def inverse_transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Points [K x 3] of the ego frame into the frame the [7] pose places: R^T (p - t)."""
-    pose = np.asarray(pose, np.float64)
-    return (np.asarray(points, np.float64) - pose[:3]) @ quaternion_to_matrix(pose[3:7])
 
 
 def combine(

@@ -70,7 +70,6 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nope import geomatch, geometry, matching
-from nope.geomatch import geometric_matches
 
 NEG = -1e4  # fill for masked logits: sigmoid and exp of it are exactly 0 in float32
 NEG_BIG = -1e9  # additive attention mask: far below any logit, yet finite (no inf - inf)
@@ -696,7 +695,7 @@ class NOPE(nn.Module):
         matches, scores, overlap, estimates = [], [], [], []
         for k in range(len(probs)):
             rows, cols = np.flatnonzero(ego_mask[k]), np.flatnonzero(mate_mask[k])
-            found = geometric_matches(
+            found = geomatch.geometric_matches(
                 ego_p[k, rows], mate_p[k, cols], probs[k][np.ix_(rows, cols)],
                 self.conf.geomatch, ransac_conf,
             )  # fmt: skip

@@ -78,3 +78,9 @@ def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a [7] pose to points [N x 3]."""
     r = quaternion_to_matrix(np.asarray(pose)[3:7])
     return np.asarray(points, dtype=np.float64) @ r.T + np.asarray(pose, dtype=np.float64)[:3]
+
+
+def inverse_transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points [N x 3] of the parent frame into the frame the [7] pose places: R^T (p - t)."""
+    pose = np.asarray(pose, dtype=np.float64)
+    return (np.asarray(points, dtype=np.float64) - pose[:3]) @ quaternion_to_matrix(pose[3:7])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from nope.geomatch import decide, geometric_matches
-from nope.geometry import inverse_transform, rotation_error_deg, translation_error
-from nope.pose import quaternion_from_yaw
+from nope.geometry import rotation_error_deg, translation_error
+from nope.pose import inverse_transform_points, quaternion_from_yaw
 
 
 def scene(seed: int, shared: int = 8, ego_only: int = 4, mate_only: int = 4):
@@ -24,7 +24,7 @@ def scene(seed: int, shared: int = 8, ego_only: int = 4, mate_only: int = 4):
     mate_extra = np.c_[rng.uniform(50, 70, mate_only), rng.uniform(-60, -40, mate_only)]
     mate_extra = np.c_[mate_extra, np.zeros(mate_only)]
     ego = np.r_[common, ego_extra]
-    mate = np.r_[inverse_transform(pose, common), mate_extra]
+    mate = np.r_[inverse_transform_points(pose, common), mate_extra]
     truth = np.c_[np.arange(shared), np.arange(shared)]
     return ego, mate, pose, truth
 

@@ -14,10 +14,14 @@ from nope.geometry import (
     kabsch_yaw,
     ransac_pose,
     rotation_error_deg,
-    transform,
     translation_error,
 )
-from nope.pose import quaternion_from_yaw, quaternion_to_matrix
+from nope.pose import (
+    inverse_transform_points,
+    quaternion_from_yaw,
+    quaternion_to_matrix,
+    transform_points,
+)
 
 
 def wxyz(rotation: Rotation) -> np.ndarray:
@@ -214,7 +218,8 @@ def test_transform_matches_the_pose_convention():
     rng = np.random.default_rng(8)
     pose = random_pose(rng)
     ego = rng.normal(size=(4, 3))
-    np.testing.assert_allclose(transform(pose, mate_view(pose, ego)), ego, atol=1e-9)
+    np.testing.assert_allclose(transform_points(pose, mate_view(pose, ego)), ego, atol=1e-9)
+    np.testing.assert_allclose(inverse_transform_points(pose, ego), mate_view(pose, ego), atol=1e-9)
 
 
 def test_combine_prefers_geometry_with_three_inliers():
