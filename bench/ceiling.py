@@ -12,6 +12,9 @@ On the test split:
    right; the rest (non-overlapping pairs and those with 1 or 2 shared objects) are decided
    by the best threshold on the pair's strongest match probability from the model. Not a
    proof of a bound, but it shows how little evidence the hard pairs carry.
+4. The negative evidence of the geometric matcher: where it finds exactly 3 or 4
+   consistent matches, the AUC of the co-visible share (nope.geomatch, step 4) and of the
+   strongest match probability for telling true overlaps from chance alignments.
 Writes ceiling.json and ceiling.png (match counts and oracle pose error per count).
 """
 
@@ -42,6 +45,41 @@ def oracle_pose_errors(pairs) -> dict[int, list[tuple[float, float]]]:
         re = float(rotation_error_deg(est.pose[3:], pair.relative_pose[3:]))
         errors.setdefault(min(len(true), 6), []).append((pe, re))
     return errors
+
+
+def auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
+    """Area under the ROC curve of `scores` for boolean `labels` (ties count half)."""
+    pos, neg = int(labels.sum()), int((~labels).sum())
+    if not pos or not neg:
+        return None
+    greater = (scores[labels][:, None] > scores[~labels][None, :]).sum()
+    ties = (scores[labels][:, None] == scores[~labels][None, :]).sum()
+    return float((greater + 0.5 * ties) / (pos * neg))
+
+
+def covisibility_evidence(pairs, probs, conf: dict) -> dict[str, dict]:
+    """Where the geometric matcher finds exactly 3 or 4 consistent matches, how well the
+    co-visible share and the strongest match probability tell true overlaps from chance."""
+    from nope.geomatch import geometric_matches
+
+    found = [
+        geometric_matches(p.ego.positions, p.mate.positions, P, conf, decided=False)
+        for p, P in zip(pairs, probs)
+    ]
+    count = np.array([f.num_inliers for f in found])
+    share = np.array([f.covisible_share for f in found])
+    strongest = np.array([P.max() if P.size else 0.0 for P in probs])
+    truth = np.array([p.overlap for p in pairs], bool)
+    out = {}
+    for k in (3, 4):
+        at = count == k
+        out[str(k)] = {
+            "pairs": int(at.sum()),
+            "overlapping": int((at & truth).sum()),
+            "auc_covisible_share": auc(share[at], truth[at]),
+            "auc_strongest_probability": auc(strongest[at], truth[at]),
+        }
+    return out
 
 
 def best_threshold_accuracy(values: np.ndarray, labels: np.ndarray) -> float:
@@ -84,7 +122,9 @@ def main(argv: list[str] | None = None) -> int:
     }
     three_plus = [e for k, v in errors.items() if k >= 3 for e in v]
     model, _ = load_model(args.checkpoint)
-    strongest = np.array([p.max() if p.size else 0.0 for p in match_probabilities(model, pairs)])
+    probs = match_probabilities(model, pairs)
+    strongest = np.array([p.max() if p.size else 0.0 for p in probs])
+    evidence = covisibility_evidence(pairs, probs, model.conf.geomatch)
     hard = shared < 3  # non-overlapping, or 1 or 2 shared objects
     hard_accuracy = best_threshold_accuracy(strongest[hard], overlap[hard])
     result = {
@@ -102,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         "hard_pairs_best_accuracy": hard_accuracy,
         "hard_pairs_always_no_accuracy": float(np.mean(~overlap[hard])) if hard.any() else 1.0,
         "overlap_accuracy_estimate": float((hard_accuracy * hard.sum() + (~hard).sum()) / count),
+        "covisibility_evidence_by_consistent_matches": evidence,
     }
     print(f"{count} test pairs, {overlap.sum()} overlapping")
     print(
@@ -119,6 +160,13 @@ def main(argv: list[str] | None = None) -> int:
         f"(always 'no': {result['hard_pairs_always_no_accuracy']:.3f}); overlap accuracy "
         f"estimate with every other pair right: {result['overlap_accuracy_estimate']:.3f}"
     )
+    for k, row in evidence.items():
+        print(
+            f"pairs where the matcher finds {k} consistent matches: {row['pairs']} "
+            f"({row['overlapping']} overlap); AUC of the co-visible share "
+            f"{_fmt(row['auc_covisible_share'])}, of the strongest probability "
+            f"{_fmt(row['auc_strongest_probability'])}"
+        )
     out = Path(args.out)
     write_json(out / "ceiling.json", result)
     fig, (left, right) = figure(1, 2)
@@ -135,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
     save(fig, out / "ceiling.png")
     print(f"wrote {out / 'ceiling.json'} and {out / 'ceiling.png'}")
     return 0
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
 
 
 if __name__ == "__main__":

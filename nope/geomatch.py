@@ -19,8 +19,8 @@ a 3D position, so we use that:
      (those inside its field of view and range). A chance alignment of a few look-alikes
      leaves most of them unmatched; a true pose with few matches usually predicts few
      co-visible objects. So the matches must be at least `min_covisible_share` of the
-     smaller of the two expected counts. On held-out towns this separates true from chance
-     3-match alignments with an AUC of about 0.83 (docs/model.md).
+     smaller of the two expected counts. On the test split this tells true from chance
+     alignments with an AUC of 0.74 at 3 matches and 0.85 at 4 (bench/ceiling.py).
    Without overlap the pair gets no matches and no pose.
 """
 

@@ -192,6 +192,20 @@ def test_ceiling(tmp_path, small_dataset, checkpoint):
     # the best threshold is never worse than rejecting every hard pair
     assert result["hard_pairs_best_accuracy"] >= result["hard_pairs_always_no_accuracy"]
     assert 0 <= result["overlap_accuracy_estimate"] <= 1
+    evidence = result["covisibility_evidence_by_consistent_matches"]
+    assert set(evidence) == {"3", "4"}
+    for row in evidence.values():
+        assert 0 <= row["overlapping"] <= row["pairs"]
+        for key in ("auc_covisible_share", "auc_strongest_probability"):
+            assert row[key] is None or 0 <= row[key] <= 1
+
+
+def test_auc_known_values():
+    labels = np.array([False, True, False, True])
+    assert ceiling.auc(np.array([0.1, 0.9, 0.2, 0.8]), labels) == 1.0
+    assert ceiling.auc(np.array([0.9, 0.1, 0.8, 0.2]), labels) == 0.0
+    assert ceiling.auc(np.array([0.5, 0.5, 0.5, 0.5]), labels) == 0.5
+    assert ceiling.auc(np.array([0.5, 0.6]), np.array([True, True])) is None
 
 
 def test_best_threshold_accuracy_known_values():
