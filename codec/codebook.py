@@ -132,7 +132,10 @@ class PQCodebook:
             axis=1,
         )
         object.__setattr__(self, "_weights", np.ascontiguousarray(weights, dtype=np.float32))
-        object.__setattr__(self, "_rows", np.arange(m)[None, :])
+        # Flat centroid table and each sub-vector's first row in it: one np.take gathers a
+        # packet's centroids, several times faster than 2-D fancy indexing.
+        object.__setattr__(self, "_table", centroids.reshape(m * k, sub))
+        object.__setattr__(self, "_offsets", np.arange(m, dtype=np.intp) * k)
 
     @property
     def dim(self) -> int:
@@ -172,7 +175,8 @@ class PQCodebook:
 
     def reconstruct(self, codes: np.ndarray) -> np.ndarray:
         """Concatenated centroids, not yet renormalized: [N x D] float32 (a new array)."""
-        return self.centroids[self._rows, codes].reshape(len(codes), self.dim)
+        rows = (np.asarray(codes, dtype=np.intp) + self._offsets).ravel()
+        return np.take(self._table, rows, axis=0).reshape(len(codes), self.dim)
 
     def save(self, path: str | PathLike) -> None:
         """Write an .npz holding only plain arrays (loadable with allow_pickle=False)."""
