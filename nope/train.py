@@ -88,8 +88,9 @@ def model_from_checkpoint(state: dict[str, Any]) -> NOPE:
     return model
 
 
-def split_validation(pairs: list[PairRecord], count: int) -> tuple[list, list]:
-    """The last `count` pairs (the last town's shard) validate; the rest train."""
+def split_validation(pairs: list, count: int) -> tuple[list, list]:
+    """The last `count` items (pairs, or their indices; the last town's shard) validate, at
+    most a fifth of them; the rest train."""
     count = min(count, len(pairs) // 5)
     return (pairs[:-count], pairs[-count:]) if count else (pairs, [])
 
@@ -283,8 +284,9 @@ def held_out_pairs(data_dir: str | Path, config: TrainConfig) -> list[PairRecord
     """The held-out training towns' pairs (the validation pairs of `train`)."""
     dataset = Dataset(data_dir, "train")
     count = len(dataset) if config.max_pairs is None else min(config.max_pairs, len(dataset))
-    held_out = min(config.validation_pairs, count // 5)
-    return [dataset[k] for k in range(count - held_out, count)]
+    # the same split as training's, on indices, so that only the held-out pairs are read
+    _, held_out = split_validation(list(range(count)), config.validation_pairs)
+    return [dataset[k] for k in held_out]
 
 
 def tune_decisions(state: dict[str, Any], data_dir: str | Path, config: TrainConfig) -> dict:
