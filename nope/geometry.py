@@ -272,60 +272,100 @@ def _refit_rigid(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.nd
     return kabsch_yaw(src, dst, w)
 
 
-def _refit_planar(
-    src: np.ndarray,
-    dst: np.ndarray,
-    noise_src: PointNoise,
-    noise_dst: PointNoise,
-    w: np.ndarray,
-    r: np.ndarray,
-    t: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Maximum-likelihood yaw and translation by Gauss-Newton from the pose (r, t).
+class _PlanarFit:
+    """Maximum-likelihood yaw and translation of one RANSAC problem, by Gauss-Newton.
 
     The ground-plane residual e_k = R(yaw) a_k + t_xy - b_k has covariance S_k, the x, y
-    block of Cb_k + R Ca_k R^T; we minimize sum_k w_k e_k^T S_k^-1 e_k over (yaw, tx, ty),
-    refreshing S_k each step. Height is a weighted mean, since yaw does not move it. Every
-    2 x 2 and 3 x 3 product is written out per component: K is small, so numpy's cost is
-    per call, and stacked tiny matrix products would be most of it.
+    block of Cb_k + R Ca_k R^T; we minimize sum_k w_k e_k^T S_k^-1 e_k over (yaw, tx, ty).
+    Height is a weighted mean, since yaw does not move it.
+
+    With the information matrices W_k = w_k S_k^-1 held fixed, e_k is linear in (cos, sin,
+    t), so the objective, its gradient and its Hessian are fixed combinations of 36 sums
+    W_k (entries) x (monomials of a_k, b_k): one [3 x K] @ [K x 12] product, after which
+    Gauss-Newton runs on Python floats. S_k turns with yaw only through the mate's viewing
+    ray, so W_k is refreshed at the new yaw and the solve repeated (at most
+    `max_refreshes` times, less once it stops moving). The fixed point, where the gradient
+    vanishes under the W_k of the pose itself, is that of refreshing W_k at every step;
+    this way needs far fewer numpy calls, which is what costs when K is small.
     """
-    keep = w > 0
-    (ax, ay), (bx, by), wk = src[keep, :2].T, dst[keep, :2].T, w[keep]
-    (ux, uy), (px, py) = noise_src.ray[keep, :2].T, noise_dst.ray[keep, :2].T
-    beta_a, beta_b = noise_src.beta[keep], noise_dst.beta[keep]
-    alpha = noise_src.alpha[keep] + noise_dst.alpha[keep]
-    # S = alpha I + beta_b p p^T + beta_a v v^T with v = R u: the parts that do not rotate
-    fixed11, fixed12, fixed22 = alpha + beta_b * px * px, beta_b * px * py, alpha + beta_b * py * py
-    yaw, tx, ty = math.atan2(r[1, 0], r[0, 0]), float(t[0]), float(t[1])
-    for _ in range(6):  # Gauss-Newton from a good start converges in a few steps
+
+    max_refreshes = 2
+
+    def __init__(
+        self, src: np.ndarray, dst: np.ndarray, noise_src: PointNoise, noise_dst: PointNoise
+    ):
+        (ax, ay), (bx, by) = src[:, :2].T, dst[:, :2].T
+        self.dz = dst[:, 2] - src[:, 2]
+        one = np.ones_like(ax)
+        self.monomials = np.stack(
+            [one, ax, ay, bx, by, ax * ax, ay * ay, ax * ay, ax * bx, ax * by, ay * bx, ay * by], 1
+        )  # [K x 12]
+        self.ux, self.uy = noise_src.ray[:, 0], noise_src.ray[:, 1]
+        self.beta_src = noise_src.beta
+        px, py, beta_dst = noise_dst.ray[:, 0], noise_dst.ray[:, 1], noise_dst.beta
+        alpha = noise_src.alpha + noise_dst.alpha
+        # S = alpha I + beta_dst p p^T + beta_src v v^T with v = R u: the part that does not turn
+        self.fixed = (alpha + beta_dst * px * px, beta_dst * px * py, alpha + beta_dst * py * py)
+
+    def information(self, w: np.ndarray, yaw: float) -> np.ndarray:
+        """w_k S_k^-1 at `yaw` as rows (xx, xy, yy): [3 x K]."""
         cos, sin = math.cos(yaw), math.sin(yaw)
-        vx, vy = cos * ux - sin * uy, sin * ux + cos * uy
+        vx, vy = cos * self.ux - sin * self.uy, sin * self.ux + cos * self.uy
+        f11, f12, f22 = self.fixed
         s11, s12, s22 = (
-            fixed11 + beta_a * vx * vx,
-            fixed12 + beta_a * vx * vy,
-            fixed22 + beta_a * vy * vy,
+            f11 + self.beta_src * vx * vx,
+            f12 + self.beta_src * vx * vy,
+            f22 + self.beta_src * vy * vy,
         )
-        scale = wk / (s11 * s22 - s12 * s12)
-        i11, i12, i22 = s22 * scale, -s12 * scale, s11 * scale  # w S^-1
-        rax, ray = cos * ax - sin * ay, sin * ax + cos * ay  # R a
-        ex, ey = rax + tx - bx, ray + ty - by  # residual
-        jx, jy = -ray, rax  # d residual / d yaw (d / d t is the identity)
-        kx, ky = i11 * jx + i12 * jy, i12 * jx + i22 * jy  # w S^-1 J_yaw
-        fx, fy = i11 * ex + i12 * ey, i12 * ex + i22 * ey  # w S^-1 e
-        # Hessian (h00 h01 h02 / h11 h12 / h22) and gradient, summed in one call
-        h00, h01, h02, h11, h12, h22, g0, g1, g2 = (
-            np.stack([jx * kx + jy * ky, kx, ky, i11, i12, i22, jx * fx + jy * fy, fx, fy])
-            .sum(1)
-            .tolist()
+        return np.stack([s22, -s12, s11]) * (w / (s11 * s22 - s12 * s12))
+
+    def __call__(
+        self, w: np.ndarray, r: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Refit from the pose (r, t) with weights w [K] (0: not used)."""
+        state = (math.atan2(r[1, 0], r[0, 0]), float(t[0]), float(t[1]))
+        for _ in range(self.max_refreshes):
+            sums = (self.information(w, state[0]) @ self.monomials).tolist()
+            previous, state = state, _planar_gauss_newton(sums, *state)
+            if max(abs(a - b) for a, b in zip(state, previous)) < 1e-6:  # radians and metres
+                break
+        yaw, tx, ty = state
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
+        return rot, np.array([tx, ty, float(w @ self.dz / w.sum())])
+
+
+def _planar_gauss_newton(sums: list[list[float]], yaw: float, tx: float, ty: float):
+    """Gauss-Newton on (yaw, tx, ty) for fixed W_k, from sums[i][j] = sum_k W_k[i] m_k[j]
+    (i: xx, xy, yy; m: the monomials of `_PlanarFit`). With a_p = (-a_y, a_x), R a = c a +
+    s a_p and d(R a)/d yaw = R a_p, so every term below is a sum over k of W_k-weighted
+    products of a_k, a_p,k, b_k."""
+    (xx0, xx1, xx2, xx3, xx4, xx5, xx6, xx7, xx8, xx9, xx10, xx11) = sums[0]
+    (xy0, xy1, xy2, xy3, xy4, xy5, xy6, xy7, xy8, xy9, xy10, xy11) = sums[1]
+    (yy0, yy1, yy2, yy3, yy4, yy5, yy6, yy7, yy8, yy9, yy10, yy11) = sums[2]
+    wa_x, wa_y = xx1 + xy2, xy1 + yy2  # sum W a
+    wp_x, wp_y = xy1 - xx2, yy1 - xy2  # sum W a_p
+    wb_x, wb_y = xx3 + xy4, xy3 + yy4  # sum W b
+    a_wa = xx5 + 2.0 * xy7 + yy6  # sum a^T W a
+    p_wp = xx6 - 2.0 * xy7 + yy5  # sum a_p^T W a_p
+    p_wa = xy5 - xy6 + yy7 - xx7  # sum a_p^T W a
+    b_wa = xx8 + xy10 + xy9 + yy11  # sum b^T W a
+    b_wp = xy8 - xx10 + yy9 - xy11  # sum b^T W a_p
+    for _ in range(6):  # Gauss-Newton from a good start converges in a few steps
+        c, s = math.cos(yaw), math.sin(yaw)
+        j_x, j_y = c * wp_x - s * wa_x, c * wp_y - s * wa_y  # sum W d(e)/d yaw
+        g_x = c * wa_x + s * wp_x + xx0 * tx + xy0 * ty - wb_x  # sum W e
+        g_y = c * wa_y + s * wp_y + xy0 * tx + yy0 * ty - wb_y
+        h_yaw = c * c * p_wp - 2.0 * c * s * p_wa + s * s * a_wa
+        g_yaw = (c * c - s * s) * p_wa + c * s * (p_wp - a_wa) + tx * j_x + ty * j_y
+        g_yaw += s * b_wa - c * b_wp
+        step = _solve_symmetric3(
+            h_yaw + 1e-9, j_x, j_y, xx0 + 1e-9, xy0, yy0 + 1e-9, g_yaw, g_x, g_y
         )
-        step = _solve_symmetric3(h00 + 1e-9, h01, h02, h11 + 1e-9, h12, h22 + 1e-9, g0, g1, g2)
         yaw, tx, ty = yaw - step[0], tx - step[1], ty - step[2]
         if max(map(abs, step)) < 1e-6:  # radians and metres
             break
-    cos, sin = math.cos(yaw), math.sin(yaw)
-    rot = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
-    tz = float((wk * (dst[keep, 2] - src[keep, 2])).sum() / wk.sum())
-    return rot, np.array([tx, ty, tz])
+    return yaw, tx, ty
 
 
 def _solve_symmetric3(a, b, c, d, e, f, g0, g1, g2) -> tuple[float, float, float]:
@@ -389,6 +429,7 @@ def ransac_poses(
     if k < size:
         return []
     noise_src, noise_dst = PointNoise.of(src, c), PointNoise.of(dst, c)
+    refit_planar = _PlanarFit(src, dst, noise_src, noise_dst) if size == 2 else None
     # Hypotheses come from the best-scored matches only (PROSAC's idea, without the
     # schedule): confident matches are the likeliest inliers, and it bounds the cost at
     # C(pool, 2) hypotheses. Every match still votes on every hypothesis.
@@ -424,7 +465,7 @@ def ransac_poses(
                 break
             weights = w * inliers / (1.0 + d2 / c["inlier_chi2"])  # Cauchy down-weighting
             if size == 2:
-                r, t = _refit_planar(src, dst, noise_src, noise_dst, weights, r, t)
+                r, t = refit_planar(weights, r, t)
             else:
                 r, t = _refit_rigid(src, dst, weights)
             d2 = mahalanobis2(r, t, src, dst, noise_src, noise_dst)

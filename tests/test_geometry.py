@@ -7,7 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from nope.geometry import (
+    PointNoise,
     RansacResult,
+    _PlanarFit,
     chordal_error,
     combine,
     kabsch,
@@ -156,6 +158,52 @@ def test_planar_fit_weighs_ray_aligned_noise_and_beats_the_rigid_fit():
     planar, rigid = np.median(errors["yaw2"], axis=0), np.median(errors["rigid3"], axis=0)
     assert planar[0] < 1.0 and planar[1] < 1.0
     assert planar[0] < 0.7 * rigid[0] and planar[1] < 0.7 * rigid[1]
+
+
+def planar_objective(mate, ego, w, yaw, tx, ty, yaw_of_covariance):
+    """sum_k w_k e_k^T S_k^-1 e_k on the ground plane, S_k built from full 3 x 3 covariances
+    (the xy block of C_ego + R C_mate R^T, R at yaw_of_covariance): the textbook form."""
+
+    def rz(a):
+        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+
+    cov = (
+        PointNoise.of(ego).covariance()
+        + rz(yaw_of_covariance) @ PointNoise.of(mate).covariance() @ rz(yaw_of_covariance).T
+    )
+    e = (mate @ rz(yaw).T)[:, :2] + [tx, ty] - ego[:, :2]
+    return float(sum(wk * ek @ np.linalg.solve(sk[:2, :2], ek) for wk, ek, sk in zip(w, e, cov)))
+
+
+def test_planar_refit_is_exact_without_noise_and_stationary_with_it():
+    """The Gauss-Newton refit lands on the true pose from 25 degrees and 6 m away when the
+    points are exact; with noise its result is a stationary point of the ML objective
+    under its own covariances (finite differences of the textbook objective above)."""
+    rng = np.random.default_rng(7)
+    pose = random_pose(rng, planar=True)
+    ego = road_scene(rng, 10)
+    mate = mate_view(pose, ego)
+    w = rng.uniform(0.2, 1.0, 10)
+    w[[1, 4]] = 0.0  # weight 0: not used
+    true_yaw = np.arctan2(*quaternion_to_matrix(pose[3:7])[[1, 0], 0])
+    start_r = quaternion_to_matrix(quaternion_from_yaw(true_yaw + np.radians(25)))
+    fit = _PlanarFit(mate, ego, PointNoise.of(mate), PointNoise.of(ego))
+    r, t = fit(w, start_r, pose[:3] + [6.0, -4.0, 1.0])
+    np.testing.assert_allclose(r, quaternion_to_matrix(pose[3:7]), atol=1e-6)
+    np.testing.assert_allclose(t[:2], pose[:2], atol=1e-5)
+    assert t[2] == pytest.approx(np.average(ego[:, 2] - mate[:, 2], weights=w))
+
+    ego_noisy = ray_noise(rng, ego, 0.05)
+    fit = _PlanarFit(mate, ego_noisy, PointNoise.of(mate), PointNoise.of(ego_noisy))
+    r, t = fit(w, quaternion_to_matrix(pose[3:7]), pose[:3])
+    yaw = np.arctan2(r[1, 0], r[0, 0])
+    best = planar_objective(mate, ego_noisy, w, yaw, t[0], t[1], yaw)
+    for axis in range(3):
+        for h in (-1e-4, 1e-4):
+            moved = np.array([yaw, t[0], t[1]])
+            moved[axis] += h
+            assert planar_objective(mate, ego_noisy, w, *moved, yaw) >= best - 1e-9
+    assert translation_error(t, pose[:3]) > 1e-3  # the noise really moved it
 
 
 @pytest.mark.parametrize("solver", ["yaw2", "rigid3"])
