@@ -197,24 +197,56 @@ def _grid(axes: dict[str, Sequence]) -> list[dict]:
     return [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
 
 
+def _undecided(
+    pairs: Sequence[PairRecord], probs: Sequence[np.ndarray], setting: dict
+) -> list[geomatch.GeometricMatches]:
+    return [
+        geomatch.geometric_matches(pair.ego.positions, pair.mate.positions, p, setting, False)
+        for pair, p in zip(pairs, probs)
+    ]
+
+
 def geomatch_sweep(
     model: NOPE,
     pairs: Sequence[PairRecord],
     search: dict[str, Sequence] = GEOMATCH_SEARCH,
     rule: dict[str, Sequence] = GEOMATCH_RULE,
+    probs: Sequence[np.ndarray] | None = None,
 ) -> list[dict]:
-    """Correspondence and overlap metrics of the geometric matcher for each setting."""
-    probs = match_probabilities(model, pairs)
+    """Correspondence and overlap metrics of the geometric matcher for each setting (probs:
+    the pairs' `match_probabilities`, computed when not given)."""
+    probs = match_probabilities(model, pairs) if probs is None else probs
     rows = []
     for setting in _grid(search):
-        found = [
-            geomatch.geometric_matches(
-                pair.ego.positions, pair.mate.positions, p, setting, decided=False
-            )
-            for pair, p in zip(pairs, probs)
-        ]
+        found = _undecided(pairs, probs, setting)
         for decision in _grid(rule):
             decided = [geomatch.decide(f, decision) for f in found]
             matches, overlaps = [d.matches for d in decided], [d.overlap for d in decided]
             rows.append({**setting, **decision, **decision_row(pairs, matches, overlaps)})
     return rows
+
+
+def tune_verifier(
+    model: NOPE,
+    pairs: Sequence[PairRecord],
+    setting: dict,
+    probs: Sequence[np.ndarray] | None = None,
+) -> dict:
+    """Fit the geometric matcher's verifier (nope.geomatch.fit_verifier) for `setting` (its
+    search settings and min_inliers) on `pairs`, with the cut at F1 / 2 of those pairs
+    (iterated to a fixed point). Returns {"verifier", "accept_probability"} plus the
+    pairs' metrics under them."""
+    probs = match_probabilities(model, pairs) if probs is None else probs
+    found = _undecided(pairs, probs, setting)
+    weights = geomatch.fit_verifier(
+        found, [p.correspondences() for p in pairs], setting["min_inliers"]
+    )
+    cut, row = 0.45, {}
+    for _ in range(10):
+        rule = {**setting, "verifier": weights, "accept_probability": cut}
+        decided = [geomatch.decide(f, rule) for f in found]
+        row = decision_row(pairs, [d.matches for d in decided], [d.overlap for d in decided])
+        if weights is None or abs(row["f1"] / 2 - cut) < 1e-3:
+            break
+        cut = row["f1"] / 2
+    return {"verifier": weights, "accept_probability": round(cut, 4), **row}

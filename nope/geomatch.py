@@ -25,16 +25,25 @@ a 3D position, so we use that:
      co-visible objects. So the matches must be at least `min_covisible_share` of the
      smaller of the two expected counts. On the test split this tells true from chance
      alignments with an AUC of 0.74 at 3 matches and 0.85 at 4 (bench/ceiling.py).
+   - or, with a `verifier` (fitted at export by `fit_verifier`), both pieces and the
+     matches' mean probability go through a logistic model of P(the pose is right), and
+     the pair overlaps when that is at least `accept_probability`. Accepting a pair adds
+     its n matches, right or wrong together; that raises F1 exactly when the share of them
+     that is right exceeds F1 / 2, so the cut is F1 / 2 of the held-out towns, about 0.45.
+     On 8,000 pairs of 30 towns generated apart (seed 7), it raised F1 from 0.880 to 0.890
+     and overlap accuracy from 0.789 to 0.795 over the share rule (docs/model.md).
    Without overlap the pair gets no matches and no pose.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+from scipy.optimize import linear_sum_assignment, minimize
 
 from nope import geometry
 from nope.pose import inverse_transform_points, quaternion_to_matrix, transform_points
@@ -47,6 +56,8 @@ default_conf: dict[str, Any] = {
     "unmatched_penalty": 0.2,  # pose score: matches - this x (expected co-visible - matches)
     "min_inliers": 3,  # overlap needs this many mutually consistent matches
     "min_covisible_share": 0.4,  # ... that are this share of the objects expected co-visible
+    "verifier": None,  # or logistic weights of VERIFIER_FEATURES (bias first); replaces the share
+    "accept_probability": 0.45,  # with a verifier: overlap iff P(pose right) is at least this
     "view_half_angle_deg": 45.0,  # the cameras' horizontal half field of view (world: 90 deg)
     "view_range_m": 80.0,  # and their detection range
 }
@@ -62,6 +73,38 @@ class GeometricMatches:
     num_inliers: int  # consistent matches found under the consensus pose
     covisible_share: float  # num_inliers / objects expected co-visible under that pose
     overlap: bool
+    expected: int = 0  # objects expected co-visible under that pose (the smaller count)
+
+
+# the verifier's inputs, after a bias: they separate true poses from chance alignments best
+VERIFIER_FEATURES = ("log_matches", "log_expected_covisible", "mean_match_probability")
+
+
+def check_conf(conf: dict[str, Any]) -> None:
+    """Raise ValueError for unknown keys or a malformed verifier."""
+    unknown = set(conf) - set(default_conf)
+    if unknown:
+        raise ValueError(f"unknown geomatch conf keys: {sorted(unknown)}")
+    weights = conf.get("verifier")
+    if weights is not None:
+        weights = np.asarray(weights, np.float64)
+        if weights.shape != (len(VERIFIER_FEATURES) + 1,) or not np.isfinite(weights).all():
+            raise ValueError(f"verifier must be {len(VERIFIER_FEATURES) + 1} finite weights")
+    if not 0.0 < conf.get("accept_probability", 0.5) < 1.0:
+        raise ValueError("accept_probability must be in (0, 1)")
+
+
+def verifier_features(found: GeometricMatches) -> np.ndarray:
+    """[1, log n, log max(expected, 1), mean match probability] of an undecided outcome."""
+    n = max(found.num_inliers, 1)
+    mean = float(found.scores.mean()) if len(found.scores) else 0.0
+    return np.array([1.0, math.log(n), math.log(max(found.expected, 1)), mean])
+
+
+def verified_probability(found: GeometricMatches, weights: Sequence[float]) -> float:
+    """The verifier's P(the pose is right) for an undecided outcome."""
+    z = float(verifier_features(found) @ np.asarray(weights, np.float64))
+    return 1.0 / (1.0 + math.exp(-min(max(z, -50.0), 50.0)))
 
 
 def geometric_matches(
@@ -83,10 +126,11 @@ def geometric_matches(
 def decide(found: GeometricMatches, conf: dict[str, Any] | None = None) -> GeometricMatches:
     """Apply the overlap rule (step 4) to an undecided outcome."""
     c = {**default_conf, **(conf or {})}
-    overlap = (
-        found.num_inliers >= max(c["min_inliers"], 2)
-        and found.covisible_share >= c["min_covisible_share"]
-    )
+    overlap = found.num_inliers >= max(c["min_inliers"], 2)
+    if overlap and c["verifier"] is None:
+        overlap = found.covisible_share >= c["min_covisible_share"]
+    elif overlap:
+        overlap = verified_probability(found, c["verifier"]) >= c["accept_probability"]
     if overlap:
         return replace(found, overlap=True)
     empty = np.zeros((0, 2), np.int64)
@@ -130,7 +174,9 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
         if score > best_score:
             scores = probs[matches[:, 0], matches[:, 1]].astype(np.float32)
             share = len(matches) / max(expected, 1)
-            best = GeometricMatches(matches, scores, est.pose, len(matches), share, False)
+            best = GeometricMatches(
+                matches, scores, est.pose, len(matches), share, False, int(expected)
+            )
             best_score = score
     return best
 
@@ -162,3 +208,41 @@ def _assign(
     i, j = linear_sum_assignment(cost)
     ok = admissible[i, j]
     return np.stack([i[ok], j[ok]], 1).astype(np.int64)
+
+
+def fit_verifier(
+    found: Sequence[GeometricMatches],
+    true_matches: Sequence[np.ndarray],
+    min_inliers: int,
+    l2: float = 0.5,
+) -> list[float]:
+    """Logistic weights of P(the pose is right) from undecided outcomes and the true matches
+    [K x 2] of their pairs: one example per outcome with at least `min_inliers` matches,
+    right when at least half of its matches are true, weighted by its number of matches
+    (what it adds to F1 either way). Fitted on standardized features with an L2 penalty of
+    `l2`, returned for the raw features (bias first, as VERIFIER_FEATURES)."""
+    rows, right, weight = [], [], []
+    for f, truth in zip(found, true_matches):
+        if f.num_inliers < max(min_inliers, 2):
+            continue
+        true = {tuple(pair) for pair in np.asarray(truth).reshape(-1, 2).tolist()}
+        hits = sum(tuple(pair) in true for pair in f.matches.tolist())
+        rows.append(verifier_features(f)[1:])
+        right.append(2 * hits >= f.num_inliers)
+        weight.append(f.num_inliers)
+    if len(set(right)) < 2:
+        raise ValueError("fit_verifier needs both right and wrong poses among the outcomes")
+    x, y, w = np.array(rows), np.array(right, np.float64), np.array(weight, np.float64)
+    mean, scale = x.mean(0), np.maximum(x.std(0), 1e-9)
+    z = np.c_[np.ones(len(x)), (x - mean) / scale]
+
+    def loss(b: np.ndarray) -> tuple[float, np.ndarray]:
+        logits = z @ b
+        value = (w * (np.logaddexp(0.0, logits) - y * logits)).sum() + l2 * (b[1:] ** 2).sum()
+        grad = z.T @ (w * (1.0 / (1.0 + np.exp(-logits)) - y))
+        grad[1:] += 2.0 * l2 * b[1:]
+        return float(value), grad
+
+    b = minimize(loss, np.zeros(z.shape[1]), jac=True, method="BFGS").x
+    slopes = b[1:] / scale
+    return [float(b[0] - slopes @ mean), *map(float, slopes)]

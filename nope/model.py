@@ -562,9 +562,7 @@ class NOPE(nn.Module):
         {"alternatives": 1}); unknown keys raise. Returns the effective settings, defaults
         of nope.geomatch included."""
         merged = {**self.conf.geomatch, **overrides}
-        unknown = set(merged) - set(geomatch.default_conf)
-        if unknown:
-            raise ValueError(f"unknown geomatch conf keys: {sorted(unknown)}")
+        geomatch.check_conf(merged)
         self.conf.geomatch = merged
         return {**geomatch.default_conf, **merged}
 

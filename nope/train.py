@@ -291,18 +291,28 @@ def held_out_pairs(data_dir: str | Path, config: TrainConfig) -> list[PairRecord
 
 def tune_decisions(state: dict[str, Any], data_dir: str | Path, config: TrainConfig) -> dict:
     """Choose the decision settings on the held-out training towns (never the test split):
-    tau of the paper's matcher by the best correspondence F1, and the geometric matcher's
-    settings by the best F1 + overlap accuracy. Updates the state; returns both winners."""
-    from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH, geomatch_sweep, threshold_sweep
+    tau of the paper's matcher by the best correspondence F1; the geometric matcher's search
+    and share-rule settings by the best F1 + overlap accuracy, then its verifier, fitted for
+    that search (nope.evaluate.tune_verifier). Updates the state; returns the winners."""
+    from nope.evaluate import (
+        GEOMATCH_RULE,
+        GEOMATCH_SEARCH,
+        geomatch_sweep,
+        match_probabilities,
+        threshold_sweep,
+        tune_verifier,
+    )
 
     pairs = held_out_pairs(data_dir, config)
     model = model_from_checkpoint(state)
     sweep = threshold_sweep(model, pairs, thresholds=np.round(np.arange(0.05, 1.0, 0.025), 3))
     best_tau = max(sweep, key=lambda row: row["f1"])
-    geo = geomatch_sweep(model, pairs)
+    probs = match_probabilities(model, pairs)
+    geo = geomatch_sweep(model, pairs, probs=probs)
     best_geo = max(geo, key=lambda row: row["f1"] + row["overlap_accuracy"])
-    keys = (*GEOMATCH_SEARCH, *GEOMATCH_RULE)
-    chosen = {key: best_geo[key] for key in keys}
+    chosen = {key: best_geo[key] for key in (*GEOMATCH_SEARCH, *GEOMATCH_RULE)}
+    verified = tune_verifier(model, pairs, chosen, probs)
+    chosen.update(verifier=verified["verifier"], accept_probability=verified["accept_probability"])
     state["model_conf"] = {
         **state["model_conf"],
         "match_threshold": best_tau["threshold"],
@@ -310,4 +320,5 @@ def tune_decisions(state: dict[str, Any], data_dir: str | Path, config: TrainCon
     }
     state["validation_sweep"] = sweep
     state["validation_geomatch_sweep"] = geo
-    return {"tau": best_tau, "geomatch": best_geo}
+    state["validation_verifier"] = verified
+    return {"tau": best_tau, "geomatch": best_geo, "verifier": verified}

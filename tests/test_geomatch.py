@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nope.geomatch import decide, geometric_matches
+from nope.geomatch import (
+    VERIFIER_FEATURES,
+    GeometricMatches,
+    check_conf,
+    decide,
+    fit_verifier,
+    geometric_matches,
+    verified_probability,
+)
 from nope.geometry import rotation_error_deg, translation_error
 from nope.pose import inverse_transform_points, quaternion_from_yaw
 
@@ -131,3 +139,60 @@ def test_a_runner_up_pose_wins_when_the_best_one_leaves_its_objects_unmatched():
     assert several.overlap
     assert {tuple(p) for p in several.matches.tolist()} == {tuple(p) for p in truth.tolist()}
     assert translation_error(several.pose, pose) < 0.5
+
+
+def undecided(num: int, expected: int, mean_prob: float) -> GeometricMatches:
+    """An outcome with `num` matches (ego i, mate i) and the given evidence."""
+    matches = np.c_[np.arange(num), np.arange(num)].astype(np.int64)
+    return GeometricMatches(
+        matches, np.full(num, mean_prob, np.float32), np.r_[np.zeros(3), 1.0, np.zeros(3)],
+        num, num / max(expected, 1), False, expected,
+    )  # fmt: skip
+
+
+def test_the_verifier_replaces_the_share_rule():
+    """With a verifier the overlap follows its probability, not the share; min_inliers
+    still applies."""
+    found = undecided(4, 20, 0.9)  # share 0.2: the share rule says no
+    assert not decide(found, {"min_covisible_share": 0.45}).overlap
+    likes_probability = [-5.0, 0.0, 0.0, 10.0]  # P = sigmoid(10 p - 5)
+    assert decide(found, {"verifier": likes_probability}).overlap
+    assert not decide(undecided(4, 20, 0.3), {"verifier": likes_probability}).overlap
+    assert not decide(undecided(2, 2, 0.9), {"verifier": likes_probability}).overlap  # < 3
+    strict = {"verifier": likes_probability, "accept_probability": 0.99}
+    assert not decide(found, strict).overlap  # sigmoid(4) = 0.982
+
+
+def test_fit_verifier_learns_which_evidence_marks_a_right_pose():
+    """Synthetic outcomes where a pose is right when its matches are many for the objects
+    it predicts: the fitted weights rank right above wrong and grow with the matches."""
+    rng = np.random.default_rng(0)
+    found, truths = [], []
+    for _ in range(400):
+        num, expected = int(rng.integers(3, 10)), int(rng.integers(3, 25))
+        right = num / expected + rng.normal(0, 0.1) > 0.5
+        found.append(undecided(num, expected, rng.uniform(0.2, 0.9)))
+        truth = np.c_[np.arange(num), np.arange(num)] if right else np.zeros((0, 2), int)
+        truths.append(truth)
+    weights = fit_verifier(found, truths, min_inliers=3)
+    assert len(weights) == len(VERIFIER_FEATURES) + 1
+    assert weights[1] > 0 > weights[2]  # more matches for, more expected objects against
+    probability = [verified_probability(f, weights) for f in found]
+    right = np.array([len(t) > 0 for t in truths])
+    assert np.mean(probability, where=right) > 0.7 > 0.3 > np.mean(probability, where=~right)
+    with pytest.raises(ValueError, match="both right and wrong"):
+        fit_verifier(found[:5], [np.zeros((0, 2), int)] * 5, min_inliers=3)
+
+
+@pytest.mark.parametrize(
+    "conf, message",
+    [
+        ({"verifier": [1.0, 2.0]}, "finite weights"),
+        ({"verifier": [0.0, 1.0, float("nan"), 1.0]}, "finite weights"),
+        ({"accept_probability": 1.0}, "accept_probability"),
+        ({"min_inlier": 3}, "unknown geomatch conf keys"),
+    ],
+)
+def test_malformed_geomatch_confs_are_refused(conf, message):
+    with pytest.raises(ValueError, match=message):
+        check_conf(conf)

@@ -73,7 +73,13 @@ def test_decisions_are_tuned_on_held_out_training_towns(small_dataset, checkpoin
     assert len(geo) == np.prod(sizes)
     conf = state["model_conf"]
     assert conf["match_threshold"] == best["tau"]["threshold"]
-    assert set(conf["geomatch"]) == {*GEOMATCH_SEARCH, *GEOMATCH_RULE}
+    assert set(conf["geomatch"]) == {
+        *GEOMATCH_SEARCH, *GEOMATCH_RULE, "verifier", "accept_probability"
+    }  # fmt: skip
+    verified = state["validation_verifier"]
+    assert conf["geomatch"]["verifier"] == verified["verifier"] == best["verifier"]["verifier"]
+    if verified["verifier"] is not None:  # the cut is F1 / 2 of the held-out pairs
+        assert verified["accept_probability"] == pytest.approx(verified["f1"] / 2, abs=2e-3)
     model = model_from_checkpoint(state)  # the tuned settings are valid model settings
     assert model.conf.geomatch == conf["geomatch"]
 

@@ -164,14 +164,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.export:
         best = tune_decisions(state, args.data, config)
         size = export(state, args.export)
-        tau, geo = best["tau"], best["geomatch"]
+        tau, geo, ver = best["tau"], best["geomatch"], best["verifier"]
         print(
             f"exported {args.export} ({size / 1e6:.1f} MB); chosen on held-out training towns: "
             f"tau {tau['threshold']} (F1 {tau['f1']:.3f}), geometric matcher min_score "
             f"{geo['min_score']}, candidates_per_node {geo['candidates_per_node']}, "
             f"min_inliers {geo['min_inliers']}, min_covisible_share "
             f"{geo['min_covisible_share']} (F1 {geo['f1']:.3f}, overlap accuracy "
-            f"{geo['overlap_accuracy']:.3f})"
+            f"{geo['overlap_accuracy']:.3f}); with the verifier fitted in its place, accepting "
+            f"at P >= {ver['accept_probability']}: F1 {ver['f1']:.3f}, overlap accuracy "
+            f"{ver['overlap_accuracy']:.3f}"
         )
     return 0
 
