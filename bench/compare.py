@@ -37,7 +37,7 @@ from nope.dataset import Dataset
 from nope.evaluate import HEADLINE_METRICS, Decisions, nope_decisions, score
 from nope.geomatch import geometric_matches
 from nope.inference import load_model
-from v2x.over_codec import codebook_from_state, receive_all
+from v2x.over_codec import checkpoint_codebooks, receive_all
 from v2x.world import WorldConfig
 from v2x.world.sensor import Camera
 
@@ -119,8 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     dataset = Dataset(args.data, "test")
     count = min(200 if args.quick else args.max_pairs or len(dataset), len(dataset))
     model, state = load_model(args.checkpoint)
-    book = codebook_from_state(state["codebook"]) if "codebook" in state else None
-    pairs, sizes = receive_all([dataset[k] for k in range(count)], args.budget, None, book)
+    books = list(checkpoint_codebooks(state).values())
+    pairs, sizes = receive_all([dataset[k] for k in range(count)], args.budget, None, books)
     camera = Camera.from_config(WorldConfig())
     start = time.time()
     methods = appearance_methods(pairs, camera, model.update_geomatch({})["alternatives"])

@@ -5,10 +5,10 @@
                                     [--pq-subvectors 48]
 
 For every quantizer in codec.QUANTIZERS (at run time; "pca" uses the checkpoint's codebook,
-"pq" one of --pq-subvectors sub-vectors fitted on the train split here, since the shipped
-checkpoint carries none) forced at each budget from 256 B to 64 KiB (powers of two), and for
-the codec's automatic choice at the same budgets (with the checkpoint's codebook only, as
-the emulator's vehicles have it), the teammate graphs of the test pairs cross the codec
+"pq" the checkpoint's too, or, when it has none or --pq-subvectors asks for another m, one
+fitted on the train split here) forced at each budget from 256 B to 64 KiB (powers of two),
+and for the codec's automatic choice at the same budgets (with both codebooks, as `v2x
+evaluate --budget` has them), the teammate graphs of the test pairs cross the codec
 (v2x.over_codec.receive_all: where a quantizer cannot fit every node the codec drops nodes,
 least useful first) and NOPE scores the pairs as received (nope.evaluate.nope_decisions,
 score), the flow of `v2x evaluate`. The reference is float32 with no budget.
@@ -122,9 +122,12 @@ def curve_names(books: dict) -> tuple[list[str], dict[str, str]]:
 
 
 def curve_book(name: str, books: dict):
-    """The codebook a curve's packets use: its own for pca and pq; for auto the checkpoint's
-    PCA codebook only, as the vehicles of the emulator have it; none for the rest."""
-    return books.get("pca") if name == AUTO else books.get(name)
+    """The codebook a curve's packets use: its own for pca and pq; for auto both of them, as
+    `v2x evaluate --budget` gives the codec every codebook of the checkpoint; none for the
+    rest."""
+    if name == AUTO:
+        return [book for book in (books.get("pca"), books.get("pq")) if book is not None]
+    return books.get(name)
 
 
 def sweep(model, pairs, budgets, books: dict, log=print) -> tuple[dict, dict, dict]:
@@ -262,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
         "--pq-subvectors",
         type=int,
         default=None,
-        help="PQ codebook fitted on the train split for the pq curve (default 48; 0: none)",
+        help="fit a PQ codebook of this many sub-vectors on the train split for the pq curve "
+        "(default: the checkpoint's, else 48; 0: no pq curve)",
     )
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="torch seed")
@@ -272,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     from bench.plots import bytes_label, print_machine, write_json
     from nope.dataset import Dataset
     from nope.inference import load_model
-    from v2x.over_codec import PQ_SUBVECTORS, codebook_from_state, fit_pq
+    from v2x.over_codec import PQ_SUBVECTORS, checkpoint_codebooks, fit_pq
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -286,7 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as error:
         print(f"rate_distortion: error: {error}", file=sys.stderr)
         return 2
-    books = {"pca": codebook_from_state(state["codebook"]) if "codebook" in state else None}
+    stored = checkpoint_codebooks(state)
+    books = {"pca": stored.get("pca")}
     start = time.time()
     with contextlib.ExitStack() as stack:
         data = args.data
@@ -299,8 +304,8 @@ def main(argv: list[str] | None = None) -> int:
         # spread over the whole split (every town), not its first town's pairs
         pairs = [dataset[int(k)] for k in np.linspace(0, len(dataset) - 1, count).round()]
         subvectors = PQ_SUBVECTORS if args.pq_subvectors is None else args.pq_subvectors
-        books["pq"] = None
-        if subvectors:  # fitted here: the shipped checkpoint carries PCA only
+        books["pq"] = stored.get("pq") if args.pq_subvectors is None else None
+        if subvectors and books["pq"] is None:  # the checkpoint has none, or another m asked
             books["pq"] = fit_pq(Dataset(data, "train"), subvectors)
     print(
         f"{count} {args.split} pairs (evenly spaced over the split) of {data}, "

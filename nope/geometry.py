@@ -283,10 +283,10 @@ class _PlanarFit:
     t), so the objective, its gradient and its Hessian are fixed combinations of 36 sums
     W_k (entries) x (monomials of a_k, b_k): one [3 x K] @ [K x 12] product, after which
     Gauss-Newton runs on Python floats. S_k turns with yaw only through the mate's viewing
-    ray, so W_k is refreshed at the new yaw and the solve repeated (at most
-    `max_refreshes` times, less once it stops moving). The fixed point, where the gradient
-    vanishes under the W_k of the pose itself, is that of refreshing W_k at every step;
-    this way needs far fewer numpy calls, which is what costs when K is small.
+    ray, so one refresh of W_k at the new yaw and a second solve (`max_refreshes`) land
+    next to the fixed point of refreshing W_k at every step, where the gradient vanishes
+    under the pose's own W_k, in far fewer numpy calls, which is what costs when K is
+    small.
     """
 
     max_refreshes = 2

@@ -13,10 +13,20 @@ from nope.train import (
     export,
     load_checkpoint,
     model_from_checkpoint,
+    save_checkpoint,
     train,
     tune_decisions,
 )
-from v2x.over_codec import codebook_from_state, codebook_to_state, fit_codebook, received
+from v2x.over_codec import (
+    PQ_SUBVECTORS,
+    checkpoint_codebooks,
+    codebook_extras,
+    codebook_from_state,
+    codebook_to_state,
+    evaluate_checkpoint,
+    fit_codebook,
+    received,
+)
 
 TINY = {"dim": 32, "pose_layers": 1, "consensus_steps": 1}
 
@@ -167,3 +177,31 @@ def test_evaluate_command_writes_every_key(small_dataset, checkpoint, tmp_path):
         timeout=120,
     )
     assert bad.returncode == 2 and "checkpoint not found" in bad.stderr
+    # the tiny checkpoint was trained without codebooks: asking for one is a clear error
+    bad = v2x(
+        "evaluate", "--data", small_dataset, "--checkpoint", checkpoint[0],
+        "--quantizer", "pq", "--json", out, timeout=120,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "carries no pq codebook" in bad.stderr
+
+
+def test_evaluate_sends_pq_packets_with_the_checkpoints_codebook(small_dataset, checkpoint):
+    """Both codebooks stored by `v2x train` come back from the checkpoint, and a forced
+    pq evaluation sends m = 48 one-byte codes per node with the stored one."""
+    pairs = [Dataset(small_dataset, "train")[k] for k in range(40)]
+    extras = codebook_extras(pairs)
+    books = checkpoint_codebooks(extras)
+    assert set(books) == {"pca", "pq"} and books["pq"].subvectors == PQ_SUBVECTORS
+    for book in books.values():
+        again = codebook_from_state(codebook_to_state(book))
+        assert type(again) is type(book) and again.fingerprint == book.fingerprint
+    state = {**load_checkpoint(checkpoint[0]), **extras}
+    path = checkpoint[0].with_name("with-books.pt")
+    save_checkpoint(path, state)
+    test = [Dataset(small_dataset, "test")[k] for k in range(6)]
+    result = evaluate_checkpoint(small_dataset, str(path), quantizer="pq", max_pairs=6, sweep=False)
+    header = 34 + 4
+    per_node = PQ_SUBVECTORS + 6 + 1 + 1  # codes, int16 cm positions, class id, confidence
+    nodes = np.mean([p.mate.num_nodes for p in test])
+    assert header + per_node * nodes < result["packet_bytes_mean"] < header + 200 + per_node * nodes
+    assert result["quantizer"] == "pq" and result["pairs"] == 6

@@ -33,7 +33,7 @@ BENCHMARKS = {
 
 
 # the codec's quantizer names, listed here so `v2x --help` needs no codec import
-QUANTIZER_CHOICES = ["float32", "float16", "int8", "int4", "sign", "pca"]
+QUANTIZER_CHOICES = ["float32", "float16", "int8", "int4", "sign", "pca", "pq"]
 
 
 class CommandError(Exception):
@@ -140,7 +140,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from nope.dataset import Dataset
     from nope.train import TrainConfig, export, train, tune_decisions
-    from v2x.over_codec import codebook_to_state, fit_codebook, training_augment
+    from v2x.over_codec import CODEBOOK_KEYS, codebook_extras, codebook_from_state, training_augment
 
     config = TrainConfig(
         epochs=args.epochs,
@@ -152,14 +152,14 @@ def cmd_train(args: argparse.Namespace) -> int:
         model={"dim": args.dim, "head": args.head},
     )
     extras, augment = {}, None
-    if not args.no_codec:
-        book = fit_codebook(Dataset(args.data, "train"))
-        extras["codebook"] = codebook_to_state(book)
-        augment = training_augment(book)
+    if not args.no_codec:  # training noise uses the PCA one; both ship with the model
+        extras = codebook_extras(Dataset(args.data, "train"))
+        augment = training_augment(codebook_from_state(extras[CODEBOOK_KEYS["pca"]]))
     try:
         state = train(args.data, args.out, config, augment=augment, extras=extras)
     except (FileNotFoundError, ValueError) as error:
         raise CommandError(str(error)) from None
+    state.update(extras)  # a finished run resumed only to export has its old entries
     print(f"checkpoint: {args.out} (epoch log: {args.out}.log.jsonl)")
     if args.export:
         best = tune_decisions(state, args.data, config)

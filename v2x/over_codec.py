@@ -18,8 +18,10 @@ from nope.dataset import PairRecord, true_correspondences
 TRAIN_BUDGETS = (256, 65536)
 PCA_CODEBOOK_ID = 1
 PCA_DIM = 64
-PQ_CODEBOOK_ID = 2  # a product-quantization codebook, for benchmarks
+PQ_CODEBOOK_ID = 2  # the product-quantization codebook stored with the model
 PQ_SUBVECTORS = 48  # one byte per 8 dims: the rate of sign, with about 2/3 of its error
+# where a checkpoint keeps each kind of codebook
+CODEBOOK_KEYS = {"pca": "codebook", "pq": "pq_codebook"}
 
 
 def training_features(pairs: Iterable[PairRecord], max_rows: int = 50_000) -> np.ndarray:
@@ -54,14 +56,31 @@ def as_registry(book) -> dict[int, codec.Codebook | codec.PQCodebook] | None:
     return {b.id: b for b in books}
 
 
-def codebook_to_state(book: codec.Codebook) -> dict:
+def codebook_to_state(book: codec.Codebook | codec.PQCodebook) -> dict:
+    """A codebook as plain arrays, for a checkpoint (either kind)."""
+    if isinstance(book, codec.PQCodebook):
+        return {"id": int(book.id), "centroids": book.centroids}
     return {"id": int(book.id), "mean": book.mean, "basis": book.basis, "inner": book.inner}
 
 
-def codebook_from_state(state: dict) -> codec.Codebook:
+def codebook_from_state(state: dict) -> codec.Codebook | codec.PQCodebook:
+    """Inverse of `codebook_to_state`."""
+    if "centroids" in state:
+        return codec.PQCodebook(int(state["id"]), np.asarray(state["centroids"]))
     return codec.Codebook(
         int(state["id"]), np.asarray(state["mean"]), np.asarray(state["basis"]), str(state["inner"])
     )
+
+
+def checkpoint_codebooks(state: dict) -> dict[str, codec.Codebook | codec.PQCodebook]:
+    """The codebooks a checkpoint carries, by the quantizer that uses them ("pca", "pq")."""
+    return {q: codebook_from_state(state[key]) for q, key in CODEBOOK_KEYS.items() if key in state}
+
+
+def codebook_extras(pairs: Sequence[PairRecord]) -> dict[str, dict]:
+    """Both codebooks fitted on the training pairs, as checkpoint entries."""
+    books = {"pca": fit_codebook(pairs), "pq": fit_pq(pairs)}
+    return {CODEBOOK_KEYS[q]: codebook_to_state(book) for q, book in books.items()}
 
 
 def received(
@@ -135,12 +154,16 @@ def evaluate_checkpoint(
     from nope.inference import load_model
 
     model, state = load_model(checkpoint)
-    book = codebook_from_state(state["codebook"]) if "codebook" in state else None
-    if quantizer == "pca" and book is None:
-        raise ValueError("this checkpoint carries no PCA codebook; choose another --quantizer")
+    books = checkpoint_codebooks(state)
+    if quantizer in CODEBOOK_KEYS and quantizer not in books:
+        raise ValueError(
+            f"this checkpoint carries no {quantizer} codebook; choose another --quantizer"
+        )
     dataset = Dataset(data, split)
     count = len(dataset) if max_pairs is None else min(max_pairs, len(dataset))
-    pairs, sizes = receive_all([dataset[k] for k in range(count)], budget, quantizer, book)
+    pairs, sizes = receive_all(
+        [dataset[k] for k in range(count)], budget, quantizer, list(books.values())
+    )
     decisions, seconds = nope_decisions(model, pairs)
     result = {
         **score(pairs, decisions),
