@@ -30,8 +30,9 @@ a 3D position, so we use that:
      the pair overlaps when that is at least `accept_probability`. Accepting a pair adds
      its n matches, right or wrong together; that raises F1 exactly when the share of them
      that is right exceeds F1 / 2, so the cut is F1 / 2 of the held-out towns, about 0.45.
-     On 8,000 pairs of 30 towns generated apart (seed 7), it raised F1 from 0.880 to 0.890
-     and overlap accuracy from 0.789 to 0.795 over the share rule (docs/model.md).
+     On 8,000 pairs of 30 towns generated apart (seed 7) it raised F1 from 0.874 to 0.886
+     and NDA from 0.950 to 0.973 over the share rule, for the shipped weights
+     (docs/model.md).
    Without overlap the pair gets no matches and no pose.
 """
 
