@@ -235,13 +235,16 @@ def tune_verifier(
     """Fit the geometric matcher's verifier (nope.geomatch.fit_verifier) for `setting` (its
     search settings and min_inliers) on `pairs`, with the cut at F1 / 2 of those pairs
     (iterated to a fixed point). Returns {"verifier", "accept_probability"} plus the
-    pairs' metrics under them."""
+    pairs' metrics under them; the verifier is None (the share rule stays) when the pairs
+    hold no right pose or no wrong one to learn from."""
     probs = match_probabilities(model, pairs) if probs is None else probs
     found = _undecided(pairs, probs, setting)
-    weights = geomatch.fit_verifier(
-        found, [p.correspondences() for p in pairs], setting["min_inliers"]
-    )
-    cut, row = 0.45, {}
+    truths = [p.correspondences() for p in pairs]
+    try:
+        weights = geomatch.fit_verifier(found, truths, setting["min_inliers"])
+    except ValueError:  # nothing to learn from: a tiny or degenerate held-out set
+        weights = None
+    cut, row = geomatch.default_conf["accept_probability"], {}
     for _ in range(10):
         rule = {**setting, "verifier": weights, "accept_probability": cut}
         decided = [geomatch.decide(f, rule) for f in found]

@@ -7,7 +7,7 @@ from helpers import v2x
 
 from nope.batch import collate
 from nope.dataset import Dataset
-from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH, Decisions, score
+from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH, Decisions, score, tune_verifier
 from nope.train import (
     TrainConfig,
     export,
@@ -205,3 +205,16 @@ def test_evaluate_sends_pq_packets_with_the_checkpoints_codebook(small_dataset, 
     nodes = np.mean([p.mate.num_nodes for p in test])
     assert header + per_node * nodes < result["packet_bytes_mean"] < header + 200 + per_node * nodes
     assert result["quantizer"] == "pq" and result["pairs"] == 6
+
+
+def test_tune_verifier_keeps_the_share_rule_when_nothing_can_be_learned(small_dataset, checkpoint):
+    """Held-out pairs with no pose of min_inliers matches (here: an unreachable minimum)
+    give no verifier rather than an error, so an export on a tiny dataset still works."""
+    model = model_from_checkpoint(load_checkpoint(checkpoint[0]))
+    pairs = [Dataset(small_dataset, "train")[k] for k in range(8)]
+    setting = {"min_score": 0.05, "candidates_per_node": 2, "alternatives": 1}
+    result = tune_verifier(model, pairs, {**setting, "min_inliers": 10**6})
+    assert result["verifier"] is None
+    # nothing overlaps then: no match is found, and only the non-overlapping pairs are right
+    assert result["recall"] == 0.0
+    assert result["overlap_accuracy"] == np.mean([not p.overlap for p in pairs])
