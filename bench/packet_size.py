@@ -89,7 +89,7 @@ def pca_codebook(checkpoint: str | None, graphs):
     A packet's size does not depend on the codebook's values, only on its k and inner
     quantizer, so fitting on the measured world itself is harmless here."""
     import codec
-    from v2x.over_codec import PCA_CODEBOOK_ID, codebook_from_state
+    from v2x.over_codec import PCA_CODEBOOK_ID, checkpoint_codebooks
 
     path = checkpoint
     if path is None:
@@ -99,9 +99,9 @@ def pca_codebook(checkpoint: str | None, graphs):
     if path is not None:
         from nope.train import load_checkpoint
 
-        state = load_checkpoint(path)
-        if "codebook" in state:
-            return codebook_from_state(state["codebook"]), f"checkpoint {path}"
+        books = checkpoint_codebooks(load_checkpoint(path))
+        if "pca" in books:
+            return books["pca"], f"checkpoint {path}"
     rows = np.concatenate([g.features for g in graphs if g.num_nodes])
     k = min(PCA_DIM, *rows.shape)
     return codec.fit_pca_codebook(rows, k, PCA_CODEBOOK_ID), f"fitted on {len(rows)} features"
