@@ -17,6 +17,11 @@ its test split, each sent through encode/decode in packets of 30 nodes; without 
 DIR is missing) on the "decaying" synthetic features. It states which codebook quantizers
 are strictly better (lower mean error at equal or fewer bytes) than which others.
 
+Then a lower bound on PQ encode time at 30 nodes from this machine's own figures: the
+multiply-adds any exact nearest-centroid search needs, at the peak rate of a large matrix
+product on one and on both cores, plus the encode time of a sign packet, which does all of
+a packet's other work (`pq_encode_floor`).
+
 Prints the machine and the tables, and writes DIR/codec.json.
 """
 
@@ -47,7 +52,7 @@ from codec import (
     fit_pca_codebook,
     fit_pq_codebook,
 )
-from codec.quantizers import layout
+from codec.quantizers import layout, quantize
 from codec.wire import ITEMSIZE
 from nope.graph import ObservationGraph
 
@@ -56,6 +61,7 @@ CHANNEL_BPS = 7.2e6  # the V2X channel the budgets are for
 PQ_SUBVECTORS = (24, 48, 96, 192)  # 16, 8, 4 and 2 dims per sub-vector at D = 384
 PCA_DIMS = (64, 32)
 PACKET_NODES = 30  # rate-distortion features travel in packets of this many nodes
+TARGET_US = 200.0  # encode and decode target per packet of 30 nodes
 
 
 @dataclass
@@ -219,6 +225,54 @@ def budget_timings(
             ),
         }
     return result
+
+
+def gemm_peak_gmacs(threads: int, size: int = 512, seconds: float = 0.5) -> float:
+    """Billions of float32 multiply-adds per second of a large square product on `threads`
+    BLAS threads: more than any small product of the codec can get on this CPU."""
+    from threadpoolctl import threadpool_limits
+
+    a = np.random.default_rng(0).random((size, size), dtype=np.float32)
+    with threadpool_limits(threads, user_api="blas"):
+        a @ a
+        calls, began = 0, time.perf_counter()
+        while time.perf_counter() - began < seconds or calls < 3:
+            a @ a
+            calls += 1
+        return size**3 * calls / (time.perf_counter() - began) / 1e9
+
+
+def pq_encode_floor(rows: list[Row], fitted: dict, n: int = 30) -> dict[str, float]:
+    """A lower bound on PQ encode time for n nodes, from measurements of this machine.
+
+    Any exact nearest-centroid search scores every centroid of every sub-vector against
+    that sub-vector: n x D x K multiply-adds, whatever m, at best at the large-product peak
+    (on one core, and on both), and then looks at each of the n x m x K scores once, at
+    best as fast as numpy's max over all of them (halved for two cores). The rest of a
+    packet (validation, positions, classes, confidences, msgpack, CRC) costs at least what
+    a whole sign packet costs less its bit test. The sum bounds PQ's encode from below.
+    """
+    (book, _) = next(pair for quantizer, pair in fitted.values() if quantizer == "pq")
+    macs = n * book.dim * book.size
+    scores = np.random.default_rng(0).random((n * book.subvectors, book.size), np.float32)
+    scan = median_us(scores.max, 500)
+    sign = next(r for r in rows if r.graph == f"n={n}" and r.method == "sign")
+    features = unit_rows(np.random.default_rng(1).normal(size=(n, book.dim)))
+    rest = sign.encode_us - median_us(lambda: quantize("sign", features), 500)
+    one, both = gemm_peak_gmacs(1), gemm_peak_gmacs(2)
+    products = {"1_thread": macs / one / 1e3, "2_threads": macs / both / 1e3}
+    scans = {"1_thread": scan, "2_threads": scan / 2}
+    return {
+        "nodes": n,
+        "multiply_adds": macs,
+        "scores": scores.size,
+        "peak_gmacs_1_thread": one,
+        "peak_gmacs_2_threads": both,
+        **{f"products_us_{k}": v for k, v in products.items()},
+        **{f"scan_us_{k}": v for k, v in scans.items()},
+        "rest_of_packet_us": rest,
+        **{f"floor_us_{k}": products[k] + scans[k] + rest for k in products},
+    }
 
 
 # --- rate-distortion ------------------------------------------------------------------------
@@ -423,6 +477,18 @@ def main(argv: list[str] | None = None) -> int:
             for b, v in table.items()
         )
         print(f"auto quantizer, {name}: {picks}")
+    floor = pq_encode_floor(rows, fitted)
+    print(
+        f"PQ encode floor at {floor['nodes']} nodes, one core / both: "
+        f"{floor['multiply_adds'] / 1e6:.2f} M multiply-adds at the peak of "
+        f"{floor['peak_gmacs_1_thread']:.1f} / {floor['peak_gmacs_2_threads']:.1f} GMAC/s take "
+        f"{floor['products_us_1_thread']:.0f} / {floor['products_us_2_threads']:.0f} us, one "
+        f"look at the {floor['scores']} scores {floor['scan_us_1_thread']:.0f} / "
+        f"{floor['scan_us_2_threads']:.0f} us, a sign packet less its bit test "
+        f"{floor['rest_of_packet_us']:.0f} us: "
+        f">= {floor['floor_us_1_thread']:.0f} / {floor['floor_us_2_threads']:.0f} us "
+        f"(target {TARGET_US:.0f})"
+    )
 
     if args.data is not None and (args.data / "meta.json").is_file():
         source = f"dataset {args.data}: fit on train, measured on test"
@@ -447,6 +513,7 @@ def main(argv: list[str] | None = None) -> int:
         "feature_dim": DIM,
         "rows": [asdict(r) for r in rows],
         "auto_budget": budgets,
+        "pq_encode_floor": floor,
         "rate_distortion": {
             "source": source,
             **rd_info,

@@ -225,13 +225,16 @@ def load_codebook(path: str | PathLike) -> AnyCodebook:
 # small product, waking helper threads costs more than it saves, and on a loaded machine they
 # spin against other processes: a 22 x 384 x 64 product (just over the line) had a p90 of
 # 24 ms beside two busy processes, against 40 us for 21 x 384 x 64. So rows go in blocks
-# under that line: at k = 64, D = 384 a 30-node packet is two products (20 + 10 rows).
+# under that line. Blocks of a multiple of 8 rows suit the float32 kernels: at k = 64,
+# D = 384 a 30-node packet goes as 16 + 14 rows in 58 us, against 64 us for 21 + 9.
 _SINGLE_THREAD_GEMM = 2 * 262144 - 1
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a @ b, in row blocks small enough for BLAS to stay on the calling thread."""
     rows = max(1, _SINGLE_THREAD_GEMM // max(1, a.shape[1] * b.shape[1]))
+    if rows > 8:
+        rows -= rows % 8
     if len(a) <= rows:
         return a @ b
     out = np.empty((len(a), b.shape[1]), dtype=np.result_type(a, b))
