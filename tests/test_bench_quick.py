@@ -9,7 +9,15 @@ import pytest
 import torch
 
 import codec
-from bench import ceiling, emulation_sweep, inference, packet_size, rate_distortion, tau_figure
+from bench import (
+    ceiling,
+    codec_bench,
+    emulation_sweep,
+    inference,
+    packet_size,
+    rate_distortion,
+    tau_figure,
+)
 from nope.dataset import Dataset
 from v2x.over_codec import codebook_to_state, fit_codebook
 
@@ -221,3 +229,20 @@ def test_best_threshold_accuracy_known_values():
     assert ceiling.best_threshold_accuracy(np.array([0.9, 0.8, 0.2, 0.1]), labels) == 0.5
     tied = np.array([0.5, 0.5, 0.5, 0.5])  # no cut separates equal values
     assert ceiling.best_threshold_accuracy(tied, labels) == 0.5
+
+
+def test_pq_encode_floor_adds_its_measured_parts():
+    rng = np.random.default_rng(0)
+    book = codec.fit_pq_codebook(codec_bench.unit_rows(rng.normal(size=(600, 48))), 6, 9, 2)
+    sign = codec_bench.Row("n=30", "sign", 0, 0.0, None, None, None, None, 500.0, 0.0, None)
+    floor = codec_bench.pq_encode_floor([sign], {"pq m=6": ("pq", (book, book))})
+    assert floor["multiply_adds"] == 30 * 48 * book.size
+    assert floor["scores"] == 30 * 6 * book.size
+    # the packet's other work: the sign packet (500 us here) less its own bit test
+    assert 0 < floor["rest_of_packet_us"] < 500.0
+    for threads in ("1_thread", "2_threads"):
+        peak = floor[f"peak_gmacs_{threads}"]
+        assert floor[f"products_us_{threads}"] == pytest.approx(30 * 48 * book.size / peak / 1e3)
+        parts = floor[f"products_us_{threads}"] + floor[f"scan_us_{threads}"]
+        assert floor[f"floor_us_{threads}"] == pytest.approx(parts + floor["rest_of_packet_us"])
+    assert floor["scan_us_2_threads"] == pytest.approx(floor["scan_us_1_thread"] / 2)
