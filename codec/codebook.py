@@ -224,21 +224,28 @@ def load_codebook(path: str | PathLike) -> AnyCodebook:
 # so a product under 2 * 262144 multiply-adds runs on the calling thread alone. For a packet's
 # small product, waking helper threads costs more than it saves, and on a loaded machine they
 # spin against other processes: a 22 x 384 x 64 product (just over the line) had a p90 of
-# 24 ms beside two busy processes, against 40 us for 21 x 384 x 64. So rows go in blocks
-# under that line. Blocks of a multiple of 8 rows suit the float32 kernels: at k = 64,
-# D = 384 a 30-node packet goes as 16 + 14 rows in 58 us, against 64 us for 21 + 9.
+# 24 ms beside two busy processes, against 40 us for 21 x 384 x 64. So products go in blocks
+# under that line: two column halves when they hold every row (at 30 nodes, D = 384, k = 64:
+# 52 us for the projection, 58 for the reconstruction, against 61 and 62 in 16 + 14 rows),
+# else row blocks of a multiple of 8 rows, which suit the float32 kernels best.
 _SINGLE_THREAD_GEMM = 2 * 262144 - 1
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a @ b, in row blocks small enough for BLAS to stay on the calling thread."""
-    rows = max(1, _SINGLE_THREAD_GEMM // max(1, a.shape[1] * b.shape[1]))
+    """a @ b, in blocks small enough for BLAS to stay on the calling thread."""
+    (m, inner), n = a.shape, b.shape[1]
+    if m * inner * n <= _SINGLE_THREAD_GEMM:
+        return a @ b
+    out = np.empty((m, n), dtype=np.result_type(a, b))
+    half = (n + 1) // 2
+    if m * inner * half <= _SINGLE_THREAD_GEMM:
+        np.matmul(a, b[:, :half], out=out[:, :half])
+        np.matmul(a, b[:, half:], out=out[:, half:])
+        return out
+    rows = max(1, _SINGLE_THREAD_GEMM // max(1, inner * n))
     if rows > 8:
         rows -= rows % 8
-    if len(a) <= rows:
-        return a @ b
-    out = np.empty((len(a), b.shape[1]), dtype=np.result_type(a, b))
-    for i in range(0, len(a), rows):
+    for i in range(0, m, rows):
         np.matmul(a[i : i + rows], b, out=out[i : i + rows])
     return out
 

@@ -716,3 +716,18 @@ def test_budget_is_never_exceeded_with_pq(
         }
         assert per_node[packet.quantizer] == min(per_node.values())
         assert planner.size(packet.quantizer, packet.graph.num_nodes + 1) > budget
+
+
+@pytest.mark.parametrize(
+    "rows, inner, cols", [(5, 384, 64), (30, 384, 64), (30, 64, 384), (100, 384, 64), (7, 9, 1)]
+)
+def test_blocked_products_equal_the_plain_product(rows: int, inner: int, cols: int) -> None:
+    # whole, in two column halves, or in row blocks, depending on the size (codec.codebook)
+    from codec.codebook import _matmul
+
+    rng = np.random.default_rng(rows * inner)
+    a = rng.normal(size=(rows, inner)).astype(np.float32)
+    b = rng.normal(size=(inner, cols)).astype(np.float32)
+    product = _matmul(a, b)
+    assert product.shape == (rows, cols) and product.dtype == np.float32
+    np.testing.assert_allclose(product, a.astype(np.float64) @ b, rtol=1e-4, atol=1e-4)
