@@ -201,7 +201,9 @@ def _undecided(
     pairs: Sequence[PairRecord], probs: Sequence[np.ndarray], setting: dict
 ) -> list[geomatch.GeometricMatches]:
     return [
-        geomatch.geometric_matches(pair.ego.positions, pair.mate.positions, p, setting, False)
+        geomatch.geometric_matches(
+            pair.ego.positions, pair.mate.positions, p, setting, decided=False
+        )
         for pair, p in zip(pairs, probs)
     ]
 

@@ -75,10 +75,19 @@ class GeometricMatches:
     covisible_share: float  # num_inliers / objects expected co-visible under that pose
     overlap: bool
     expected: int = 0  # objects expected co-visible under that pose (the smaller count)
+    residual: float = 0.0  # the matches' mean squared Mahalanobis distance / inlier_chi2
 
 
-# the verifier's inputs, after a bias: they separate true poses from chance alignments best
-VERIFIER_FEATURES = ("log_matches", "log_expected_covisible", "mean_match_probability")
+# The verifier's inputs, after a bias. Append only: a verifier of 1 + k weights reads the
+# first k (checkpoints fitted before a feature was added keep working).
+VERIFIER_FEATURES = (
+    "log_matches",
+    "log_expected_covisible",
+    "mean_match_probability",
+    "mean_residual",  # how tightly the pose fits its matches (chance alignments fit loosely)
+    "min_match_probability",  # the weakest match: one look-alike can carry a chance pose
+)
+MIN_VERIFIER_FEATURES = 3
 
 
 def check_conf(conf: dict[str, Any]) -> None:
@@ -89,22 +98,29 @@ def check_conf(conf: dict[str, Any]) -> None:
     weights = conf.get("verifier")
     if weights is not None:
         weights = np.asarray(weights, np.float64)
-        if weights.shape != (len(VERIFIER_FEATURES) + 1,) or not np.isfinite(weights).all():
-            raise ValueError(f"verifier must be {len(VERIFIER_FEATURES) + 1} finite weights")
+        lengths = range(MIN_VERIFIER_FEATURES + 1, len(VERIFIER_FEATURES) + 2)
+        if weights.ndim != 1 or len(weights) not in lengths or not np.isfinite(weights).all():
+            raise ValueError(
+                f"verifier must be {lengths[0]} to {lengths[-1]} finite weights (a bias, then "
+                f"one per feature of VERIFIER_FEATURES, in order)"
+            )
     if not 0.0 < conf.get("accept_probability", 0.5) < 1.0:
         raise ValueError("accept_probability must be in (0, 1)")
 
 
 def verifier_features(found: GeometricMatches) -> np.ndarray:
-    """[1, log n, log max(expected, 1), mean match probability] of an undecided outcome."""
+    """[1, then VERIFIER_FEATURES] of an undecided outcome: log n, log max(expected, 1),
+    the mean match probability, the mean residual and the lowest match probability."""
     n = max(found.num_inliers, 1)
-    mean = float(found.scores.mean()) if len(found.scores) else 0.0
-    return np.array([1.0, math.log(n), math.log(max(found.expected, 1)), mean])
+    scores = found.scores
+    mean, low = (float(scores.mean()), float(scores.min())) if len(scores) else (0.0, 0.0)
+    return np.array([1.0, math.log(n), math.log(max(found.expected, 1)), mean, found.residual, low])
 
 
 def verified_probability(found: GeometricMatches, weights: Sequence[float]) -> float:
     """The verifier's P(the pose is right) for an undecided outcome."""
-    z = float(verifier_features(found) @ np.asarray(weights, np.float64))
+    weights = np.asarray(weights, np.float64)
+    z = float(verifier_features(found)[: len(weights)] @ weights)
     return 1.0 / (1.0 + math.exp(-min(max(z, -50.0), 50.0)))
 
 
@@ -114,6 +130,7 @@ def geometric_matches(
     probs: np.ndarray,
     conf: dict[str, Any] | None = None,
     ransac_conf: dict[str, Any] | None = None,
+    *,
     decided: bool = True,
 ) -> GeometricMatches:
     """Verified matches, overlap and pose from positions [N x 3], [M x 3] and probs [N x M].
@@ -164,7 +181,7 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
     for est in estimates:
         if est.num_inliers < 2:
             continue
-        matches = _assign(ego, mate, probs, est.pose, c["min_score"], ransac_conf)
+        matches, residuals = _assign(ego, mate, probs, est.pose, c["min_score"], ransac_conf)
         expected = min(
             _visible(transform_points(est.pose, mate), c).sum(),  # mate objects the ego sees
             _visible(inverse_transform_points(est.pose, ego), c).sum(),  # and the other way
@@ -175,8 +192,9 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
         if score > best_score:
             scores = probs[matches[:, 0], matches[:, 1]].astype(np.float32)
             share = len(matches) / max(expected, 1)
+            residual = float(residuals.mean()) if len(residuals) else 0.0
             best = GeometricMatches(
-                matches, scores, est.pose, len(matches), share, False, int(expected)
+                matches, scores, est.pose, len(matches), share, False, int(expected), residual
             )
             best_score = score
     return best
@@ -196,19 +214,20 @@ def _assign(
     pose: np.ndarray,
     min_score: float,
     ransac_conf: dict[str, Any] | None,
-) -> np.ndarray:
-    """One-to-one matches [K x 2] under `pose`: inliers of it, likeliest and closest first."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one matches [K x 2] under `pose` (inliers of it, likeliest and closest first)
+    and their squared Mahalanobis distances / inlier_chi2 [K]."""
     rc = {**geometry.default_conf, **(ransac_conf or {})}
     r = quaternion_to_matrix(pose[3:7])
     noise_mate, noise_ego = geometry.PointNoise.of(mate, rc), geometry.PointNoise.of(ego, rc)
     d2 = geometry.pairwise_mahalanobis2(r, pose[:3], mate, ego, noise_mate, noise_ego)
     admissible = (d2 < rc["inlier_chi2"]) & (probs >= min_score)
     if not admissible.any():
-        return np.zeros((0, 2), np.int64)
-    cost = np.where(admissible, d2 / rc["inlier_chi2"] - probs, 1e6)
-    i, j = linear_sum_assignment(cost)
-    ok = admissible[i, j]
-    return np.stack([i[ok], j[ok]], 1).astype(np.int64)
+        return np.zeros((0, 2), np.int64), np.zeros(0)
+    scaled = d2 / rc["inlier_chi2"]
+    i, j = linear_sum_assignment(np.where(admissible, scaled - probs, 1e6))
+    i, j = i[admissible[i, j]], j[admissible[i, j]]
+    return np.stack([i, j], 1).astype(np.int64), scaled[i, j]
 
 
 def fit_verifier(

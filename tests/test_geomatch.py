@@ -81,6 +81,27 @@ def test_a_chance_alignment_of_a_few_look_alikes_is_rejected():
     assert decide(found, {"min_covisible_share": 0.0}).overlap
 
 
+def test_the_residual_is_the_mean_scaled_mahalanobis_distance_of_the_matches():
+    from nope.geometry import PointNoise, default_conf, mahalanobis2
+    from nope.pose import quaternion_to_matrix
+
+    ego, mate, pose, truth = scene(2)
+    probs = np.zeros((len(ego), len(mate)))
+    probs[truth[:, 0], truth[:, 1]] = 0.9
+    assert geometric_matches(ego, mate, probs, decided=False).residual < 1e-9  # exact
+    rng = np.random.default_rng(5)
+    noisy = ego * (1 + rng.normal(0, 0.02, (len(ego), 1)))  # 2 % range noise
+    found = geometric_matches(noisy, mate, probs, decided=False)
+    e, m = noisy[found.matches[:, 0]], mate[found.matches[:, 1]]
+    d2 = mahalanobis2(
+        quaternion_to_matrix(found.pose[3:]), found.pose[:3], m, e,
+        PointNoise.of(m), PointNoise.of(e),
+    )  # fmt: skip
+    assert found.num_inliers == len(truth)
+    assert found.residual == pytest.approx(np.mean(d2) / default_conf["inlier_chi2"])
+    assert found.residual > 0
+
+
 def test_too_few_consistent_matches_mean_no_overlap():
     ego, mate, _, truth = scene(1)
     probs = np.zeros((len(ego), len(mate)))
@@ -141,12 +162,12 @@ def test_a_runner_up_pose_wins_when_the_best_one_leaves_its_objects_unmatched():
     assert translation_error(several.pose, pose) < 0.5
 
 
-def undecided(num: int, expected: int, mean_prob: float) -> GeometricMatches:
+def undecided(num: int, expected: int, mean_prob: float, residual: float = 0.3) -> GeometricMatches:
     """An outcome with `num` matches (ego i, mate i) and the given evidence."""
     matches = np.c_[np.arange(num), np.arange(num)].astype(np.int64)
     return GeometricMatches(
         matches, np.full(num, mean_prob, np.float32), np.r_[np.zeros(3), 1.0, np.zeros(3)],
-        num, num / max(expected, 1), False, expected,
+        num, num / max(expected, 1), False, expected, residual,
     )  # fmt: skip
 
 
@@ -161,6 +182,10 @@ def test_the_verifier_replaces_the_share_rule():
     assert not decide(undecided(2, 2, 0.9), {"verifier": likes_probability}).overlap  # < 3
     strict = {"verifier": likes_probability, "accept_probability": 0.99}
     assert not decide(found, strict).overlap  # sigmoid(4) = 0.982
+    # a longer verifier reads the later features too: here it dislikes a loose fit
+    dislikes_residual = [*likes_probability, -10.0]
+    assert decide(undecided(4, 20, 0.9, residual=0.05), {"verifier": dislikes_residual}).overlap
+    assert not decide(undecided(4, 20, 0.9, residual=0.5), {"verifier": dislikes_residual}).overlap
 
 
 def test_fit_verifier_learns_which_evidence_marks_a_right_pose():
@@ -188,6 +213,7 @@ def test_fit_verifier_learns_which_evidence_marks_a_right_pose():
     "conf, message",
     [
         ({"verifier": [1.0, 2.0]}, "finite weights"),
+        ({"verifier": [0.0] * (len(VERIFIER_FEATURES) + 2)}, "finite weights"),
         ({"verifier": [0.0, 1.0, float("nan"), 1.0]}, "finite weights"),
         ({"accept_probability": 1.0}, "accept_probability"),
         ({"min_inlier": 3}, "unknown geomatch conf keys"),

@@ -218,3 +218,18 @@ def test_tune_verifier_keeps_the_share_rule_when_nothing_can_be_learned(small_da
     # nothing overlaps then: no match is found, and only the non-overlapping pairs are right
     assert result["recall"] == 0.0
     assert result["overlap_accuracy"] == np.mean([not p.overlap for p in pairs])
+
+
+def test_tuning_sees_undecided_outcomes(small_dataset, checkpoint):
+    """The sweep and the verifier fit must see every pose found, before any overlap rule:
+    an outcome that the default share rule would reject keeps its matches there."""
+    from nope import geomatch
+    from nope.evaluate import _undecided, match_probabilities
+
+    model = model_from_checkpoint(load_checkpoint(checkpoint[0]))
+    pairs = [Dataset(small_dataset, "train")[k] for k in range(24)]
+    setting = {"min_score": 0.0, "candidates_per_node": 3, "alternatives": 1}
+    found = _undecided(pairs, match_probabilities(model, pairs), setting)
+    assert all(not f.overlap and len(f.matches) == f.num_inliers for f in found)
+    rejected = [f for f in found if f.num_inliers and not geomatch.decide(f, setting).overlap]
+    assert rejected, "the untrained model should find some poses that the share rule rejects"
