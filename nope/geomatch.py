@@ -26,13 +26,13 @@ a 3D position, so we use that:
      smaller of the two expected counts. On the test split this tells true from chance
      alignments with an AUC of 0.74 at 3 matches and 0.85 at 4 (bench/ceiling.py).
    - or, with a `verifier` (fitted at export by `fit_verifier`), both pieces and the
-     matches' mean probability go through a logistic model of P(the pose is right), and
-     the pair overlaps when that is at least `accept_probability`. Accepting a pair adds
-     its n matches, right or wrong together; that raises F1 exactly when the share of them
-     that is right exceeds F1 / 2, so the cut is F1 / 2 of the held-out towns, about 0.45.
-     On 8,000 pairs of 30 towns generated apart (seed 7) it raised F1 from 0.874 to 0.886
-     and NDA from 0.950 to 0.973 over the share rule, for the shipped weights
-     (docs/model.md).
+     matches' mean and lowest probability and mean residual go through a logistic model
+     of P(the pose is right), and the pair overlaps when that is at least
+     `accept_probability`. Accepting a pair adds its n matches, right or wrong together;
+     that raises F1 exactly when the share of them that is right exceeds F1 / 2, so the
+     cut is F1 / 2 of the held-out towns, about 0.45. On 8,000 pairs of 30 towns
+     generated apart (seed 7) it raised F1 from 0.874 to 0.889 and NDA from 0.950 to
+     0.968 over the share rule, for the shipped weights (docs/model.md).
    Without overlap the pair gets no matches and no pose.
 """
 
