@@ -28,6 +28,7 @@ Prints the machine and the tables, and writes DIR/codec.json.
 from __future__ import annotations
 
 import argparse
+import functools
 import io
 import json
 import os
@@ -227,6 +228,7 @@ def budget_timings(
     return result
 
 
+@functools.lru_cache  # one measurement per run serves every codebook's floor
 def gemm_peak_gmacs(threads: int, size: int = 512, seconds: float = 0.5) -> float:
     """Billions of float32 multiply-adds per second of a large square product on `threads`
     BLAS threads: more than any small product of the codec can get on this CPU."""
@@ -242,8 +244,9 @@ def gemm_peak_gmacs(threads: int, size: int = 512, seconds: float = 0.5) -> floa
         return size**3 * calls / (time.perf_counter() - began) / 1e9
 
 
-def pq_encode_floor(rows: list[Row], fitted: dict, n: int = 30) -> dict[str, float]:
-    """A lower bound on PQ encode time for n nodes, from measurements of this machine.
+def pq_encode_floor(rows: list[Row], book: PQCodebook, n: int = 30) -> dict[str, float]:
+    """A lower bound on encoding n nodes with the PQ codebook `book`, from measurements of
+    this machine.
 
     Any exact nearest-centroid search scores every centroid of every sub-vector against
     that sub-vector: n x D x K multiply-adds, whatever m, at best at the large-product peak
@@ -252,7 +255,6 @@ def pq_encode_floor(rows: list[Row], fitted: dict, n: int = 30) -> dict[str, flo
     packet (validation, positions, classes, confidences, msgpack, CRC) costs at least what
     a whole sign packet costs less its bit test. The sum bounds PQ's encode from below.
     """
-    (book, _) = next(pair for quantizer, pair in fitted.values() if quantizer == "pq")
     macs = n * book.dim * book.size
     scores = np.random.default_rng(0).random((n * book.subvectors, book.size), np.float32)
     scan = median_us(scores.max, 500)
@@ -477,18 +479,23 @@ def main(argv: list[str] | None = None) -> int:
             for b, v in table.items()
         )
         print(f"auto quantizer, {name}: {picks}")
-    floor = pq_encode_floor(rows, fitted)
-    print(
-        f"PQ encode floor at {floor['nodes']} nodes, one core / both: "
-        f"{floor['multiply_adds'] / 1e6:.2f} M multiply-adds at the peak of "
-        f"{floor['peak_gmacs_1_thread']:.1f} / {floor['peak_gmacs_2_threads']:.1f} GMAC/s take "
-        f"{floor['products_us_1_thread']:.0f} / {floor['products_us_2_threads']:.0f} us, one "
-        f"look at the {floor['scores']} scores {floor['scan_us_1_thread']:.0f} / "
-        f"{floor['scan_us_2_threads']:.0f} us, a sign packet less its bit test "
-        f"{floor['rest_of_packet_us']:.0f} us: "
-        f">= {floor['floor_us_1_thread']:.0f} / {floor['floor_us_2_threads']:.0f} us "
-        f"(target {TARGET_US:.0f})"
-    )
+    floors = {
+        method: pq_encode_floor(rows, pair[0])
+        for method, (quantizer, pair) in fitted.items()
+        if quantizer == "pq"
+    }
+    for method, floor in floors.items():
+        print(
+            f"{method} encode floor at {floor['nodes']} nodes, one core / both: "
+            f"{floor['multiply_adds'] / 1e6:.2f} M multiply-adds at the peak of "
+            f"{floor['peak_gmacs_1_thread']:.1f} / {floor['peak_gmacs_2_threads']:.1f} GMAC/s take "
+            f"{floor['products_us_1_thread']:.0f} / {floor['products_us_2_threads']:.0f} us, one "
+            f"look at the {floor['scores']} scores {floor['scan_us_1_thread']:.0f} / "
+            f"{floor['scan_us_2_threads']:.0f} us, a sign packet less its bit test "
+            f"{floor['rest_of_packet_us']:.0f} us: "
+            f">= {floor['floor_us_1_thread']:.0f} / {floor['floor_us_2_threads']:.0f} us "
+            f"(target {TARGET_US:.0f})"
+        )
 
     if args.data is not None and (args.data / "meta.json").is_file():
         source = f"dataset {args.data}: fit on train, measured on test"
@@ -513,7 +520,7 @@ def main(argv: list[str] | None = None) -> int:
         "feature_dim": DIM,
         "rows": [asdict(r) for r in rows],
         "auto_budget": budgets,
-        "pq_encode_floor": floor,
+        "pq_encode_floor": floors,
         "rate_distortion": {
             "source": source,
             **rd_info,

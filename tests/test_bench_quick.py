@@ -235,7 +235,7 @@ def test_pq_encode_floor_adds_its_measured_parts():
     rng = np.random.default_rng(0)
     book = codec.fit_pq_codebook(codec_bench.unit_rows(rng.normal(size=(600, 48))), 6, 9, 2)
     sign = codec_bench.Row("n=30", "sign", 0, 0.0, None, None, None, None, 500.0, 0.0, None)
-    floor = codec_bench.pq_encode_floor([sign], {"pq m=6": ("pq", (book, book))})
+    floor = codec_bench.pq_encode_floor([sign], book)
     assert floor["multiply_adds"] == 30 * 48 * book.size
     assert floor["scores"] == 30 * 6 * book.size
     # the packet's other work: the sign packet (500 us here) less its own bit test
