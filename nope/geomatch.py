@@ -177,11 +177,13 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
         mate[cols], ego[rows], probs[rows, cols], nodes=(rows, cols), count=c["alternatives"],
         **ransac,
     )  # fmt: skip
+    rc = {**geometry.default_conf, **(ransac_conf or {})}
+    noise = geometry.PointNoise.of(ego, rc), geometry.PointNoise.of(mate, rc)  # every pose's
     best, best_score = nothing, -np.inf
     for est in estimates:
         if est.num_inliers < 2:
             continue
-        matches, residuals = _assign(ego, mate, probs, est.pose, c["min_score"], ransac_conf)
+        matches, residuals = _assign(ego, mate, probs, est.pose, c["min_score"], noise, rc)
         expected = min(
             _visible(transform_points(est.pose, mate), c).sum(),  # mate objects the ego sees
             _visible(inverse_transform_points(est.pose, ego), c).sum(),  # and the other way
@@ -213,13 +215,14 @@ def _assign(
     probs: np.ndarray,
     pose: np.ndarray,
     min_score: float,
-    ransac_conf: dict[str, Any] | None,
+    noise: tuple[geometry.PointNoise, geometry.PointNoise],
+    rc: dict[str, Any],
 ) -> tuple[np.ndarray, np.ndarray]:
     """One-to-one matches [K x 2] under `pose` (inliers of it, likeliest and closest first)
-    and their squared Mahalanobis distances / inlier_chi2 [K]."""
-    rc = {**geometry.default_conf, **(ransac_conf or {})}
+    and their squared Mahalanobis distances / inlier_chi2 [K]; `noise` is (ego's, mate's)
+    PointNoise and `rc` the full nope.geometry conf."""
+    noise_ego, noise_mate = noise
     r = quaternion_to_matrix(pose[3:7])
-    noise_mate, noise_ego = geometry.PointNoise.of(mate, rc), geometry.PointNoise.of(ego, rc)
     d2 = geometry.pairwise_mahalanobis2(r, pose[:3], mate, ego, noise_mate, noise_ego)
     admissible = (d2 < rc["inlier_chi2"]) & (probs >= min_score)
     if not admissible.any():
