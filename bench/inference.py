@@ -2,7 +2,7 @@
 
     python -m bench.inference --out DIR [--quick] [--checkpoint CKPT] [--threads 2]
                               [--sizes 10,20,40,80] [--batch 64] [--seconds 2]
-                              [--alternatives N]
+                              [--alternatives N] [--data DIR [--real-pairs 300]]
 
 For graphs of 10, 20, 40 and 80 nodes it times `model.match` (high level: encoder,
 consensus, thresholded Hungarian assignment) and `model.predict` (match plus the
@@ -21,7 +21,9 @@ weights; predict's does a little, through how many pairs reach RANSAC). Targets 
 next to the figures: 200 pairs/s one at a time and 2,000 pairs/s batched, for graphs of up
 to 40 nodes. Then the compute bound: matrix-product FLOPs per 40-node pair (d = 128 and
 256) against the GFLOP/s of a large product, i.e. the most pairs/s this CPU allows the
-architecture. Writes DIR/inference.json and DIR/inference.png.
+architecture. With --data, also `predict` one pair at a time on real test pairs of that
+dataset, and how its time splits between the network and the geometric matcher. Writes
+DIR/inference.json and DIR/inference.png.
 """
 
 from __future__ import annotations
@@ -157,6 +159,49 @@ def measure(model, sizes, batch: int, min_seconds: float, seed: int) -> dict[str
     return {"cells": results, "overlap_share": overlap_share}
 
 
+def real_pairs(model, data_dir: str | Path, count: int) -> dict[str, float]:
+    """`model.predict` one pair at a time on `count` test pairs of a dataset (evenly spaced
+    over its test split), and how that time splits between the network (stack, encoder,
+    assignment) and the geometric matcher, each timed on its own over the same pairs."""
+    import torch
+
+    from nope.batch import collate
+    from nope.dataset import Dataset
+    from nope.model import serial_blas
+
+    dataset = Dataset(data_dir, "test")
+    step = max(1, len(dataset) // count)
+    pairs = [dataset[k] for k in range(0, len(dataset), step)][:count]
+    singles = [collate([p], model.conf.max_nodes) for p in pairs]
+
+    def network(data):
+        n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
+        g = model.stack(data)
+        return model.assign(model.encode(g), g, n, m)
+
+    def per_pair_ms(call, inputs) -> float:
+        call(*inputs[0])
+        began = time.perf_counter()
+        for item in inputs:
+            call(*item)
+        return (time.perf_counter() - began) / len(inputs) * 1e3
+
+    with torch.inference_mode():
+        predict = per_pair_ms(model.predict, [(d,) for d in singles])
+        net = per_pair_ms(network, [(d,) for d in singles])
+        outputs = [(d, network(d), None) for d in singles]
+        with serial_blas():
+            geometry = per_pair_ms(model._geometric_matches, outputs)
+    return {
+        "pairs": len(pairs),
+        "nodes_mean": float(np.mean([(p.ego.num_nodes + p.mate.num_nodes) / 2 for p in pairs])),
+        "predict_ms": predict,
+        "pairs_per_s": 1e3 / predict,
+        "network_ms": net,
+        "geometric_matcher_ms": geometry,
+    }
+
+
 def peak_gflops(seconds: float = 1.0, size: int = 1024) -> float:
     """float32 GFLOP/s of one large square matrix product on torch's threads: the most the
     machine gives the model's matrix products."""
@@ -261,6 +306,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, help=f"pairs per batched call (default {BATCH})")
     parser.add_argument("--seconds", type=float, help="minimum time per cell (default 2)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--data", help="also time predict one pair at a time on this dataset's test pairs"
+    )
+    parser.add_argument("--real-pairs", type=int, default=300, help="how many (default 300)")
     parser.add_argument("--strict", action="store_true", help="exit 1 if predict misses a target")
     parser.add_argument(
         "--alternatives",
@@ -337,6 +386,19 @@ def main(argv: list[str] | None = None) -> int:
             f"{b['encoder_mflop']:.1f}), pose network {b['pose_mflop']:.1f}: at that peak the "
             f"high level alone could run at most {b['max_high_level_pairs_per_s']:,.0f} pairs/s"
         )
+    real = None
+    if args.data:
+        try:
+            real = real_pairs(model, args.data, 20 if args.quick else args.real_pairs)
+        except (FileNotFoundError, ValueError) as error:
+            print(f"inference: error: {error}", file=sys.stderr)
+            return 2
+        print(
+            f"real test pairs of {args.data} ({real['pairs']}, {real['nodes_mean']:.1f} nodes "
+            f"per graph on average), one at a time: predict {real['predict_ms']:.2f} ms "
+            f"({real['pairs_per_s']:.0f} pairs/s), of which network {real['network_ms']:.2f} "
+            f"ms and geometric matcher {real['geometric_matcher_ms']:.2f} ms"
+        )
     out = Path(args.out)
     model_name = (
         "shipped model"
@@ -374,6 +436,7 @@ def main(argv: list[str] | None = None) -> int:
             "verdict": verdict,
             "peak_gflops": peak,
             "compute_bound": bound,
+            "real_pairs": real,
             "seconds": time.time() - start,
         },
     )

@@ -113,10 +113,16 @@ def test_rate_distortion(tmp_path, small_dataset, checkpoint):
     assert set(result["smallest_budget_per_curve"]) == set(result["curves"])
 
 
-def test_inference(tmp_path, checkpoint):
+def test_inference(tmp_path, checkpoint, small_dataset):
     argv = ["--out", str(tmp_path), "--quick", "--threads", "1", "--checkpoint", str(checkpoint)]
-    assert inference.main(argv) == 0
+    assert inference.main([*argv, "--data", str(small_dataset)]) == 0
     result = read(tmp_path / "inference.json")
+    real = result["real_pairs"]
+    assert real["pairs"] == min(20, len(Dataset(small_dataset, "test")))
+    assert real["pairs_per_s"] == pytest.approx(1e3 / real["predict_ms"])
+    assert number(real["network_ms"]) and real["network_ms"] > 0
+    assert number(real["geometric_matcher_ms"]) and real["geometric_matcher_ms"] > 0
+    assert inference.main([*argv, "--data", str(tmp_path / "missing")]) == 2
     assert_png(tmp_path / "inference.png")
     assert result["threads"] == 1 and result["sizes"] == [10, 40]
     for op in ("match", "predict"):
