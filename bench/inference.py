@@ -175,9 +175,7 @@ def real_pairs(model, data_dir: str | Path, count: int) -> dict[str, float]:
     singles = [collate([p], model.conf.max_nodes) for p in pairs]
 
     def network(data):
-        n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
-        g = model.stack(data)
-        return model.assign(model.encode(g), g, n, m)
+        return model.high_level(data)[2]
 
     def per_pair_ms(call, inputs) -> float:
         call(*inputs[0])

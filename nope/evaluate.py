@@ -140,9 +140,7 @@ def match_probabilities(
         for start in range(0, len(pairs), batch_size):
             chunk = pairs[start : start + batch_size]
             data = collate(chunk, model.conf.max_nodes)
-            n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
-            g = model.stack(data)
-            batch = model.assign(model.encode(g), g, n, m)["match_probs"].numpy()
+            batch = model.high_level(data)[2]["match_probs"].numpy()
             probs += [batch[k, : p.ego.num_nodes, : p.mate.num_nodes] for k, p in enumerate(chunk)]
     return probs
 

@@ -61,6 +61,8 @@ row gives zeros rather than NaN, so empty graphs are safe and padding never chan
 
 from __future__ import annotations
 
+import warnings
+import weakref
 from types import SimpleNamespace
 from typing import Any
 
@@ -328,14 +330,14 @@ class GraphConsensus(nn.Module):
         if self.steps == 0:
             return s
         b, n, _ = s.shape
-        mask0, mask1 = graph["mask"].split(b)
+        mask0, mask1 = graph["mask"].chunk(2)  # ego, mate (chunk: traceable, split(b) is not)
         pair_mask = mask0.unsqueeze(-1) & mask1.unsqueeze(-2)
         weights = self.psi_2.prepare(graph["adjacency"], graph["edge_mask"])
         for step in range(self.steps):
             correspondence = masked_softmax(s, pair_mask, dim=-1)  # [B x N x M]
             j0 = self.indicators(step, b, n, s) * mask0.unsqueeze(-1)  # [B x N x r]
             j1 = correspondence.transpose(-1, -2) @ j0  # [B x M x r]
-            o0, o1 = self.psi_2(torch.cat([j0, j1]), weights).split(b)
+            o0, o1 = self.psi_2(torch.cat([j0, j1]), weights).chunk(2)
             diff = self.mlp_in(o0).unsqueeze(2) - (o1 @ self.mlp_in.weight.T).unsqueeze(1)
             # In place: the [B x N x M x r'] tensor dominates the cost on large batches.
             delta = self.mlp_out(F.relu(diff, inplace=True)).squeeze(-1)  # [B x N x M]
@@ -483,6 +485,54 @@ class PoseNetwork(nn.Module):
         }
 
 
+class _HighLevel(nn.Module):
+    """Stacked graph tensors -> (H [2B x L x d], S [B x L x L], S + D [B x L x L]).
+
+    What NOPE.high_level traces. It takes no Python numbers, and the modules it runs take
+    every size from their inputs' shapes (chunk(2), never split(b)), so one trace holds for
+    every batch and graph size.
+    """
+
+    def __init__(self, model: NOPE) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self,
+        features: Tensor,
+        positions: Tensor,
+        adjacency: Tensor,
+        edge_mask: Tensor,
+        mask: Tensor,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        g = {
+            "features": features, "positions": positions, "adjacency": adjacency,
+            "edge_mask": edge_mask, "mask": mask,
+        }  # fmt: skip
+        h = self.model.encode(g)
+        return (h, *self.model.scores(h, g))
+
+    @staticmethod
+    def example(model: NOPE) -> tuple[Tensor, ...]:
+        """Inputs to trace with: 2 pairs of 5 nodes, one of them padding; the values do not
+        matter (nothing the trace records depends on them), only dtype and device."""
+        like = next(model.parameters())
+        generator = torch.Generator().manual_seed(0)
+        rand = lambda *shape: torch.rand(*shape, generator=generator).to(like)  # noqa: E731
+        mask = torch.ones(4, 5, dtype=torch.bool)
+        mask[1, 4] = False
+        edges = mask.unsqueeze(-1) & mask.unsqueeze(-2)
+        device = like.device
+        return (
+            rand(4, 5, model.conf.input_dim), rand(4, 5, 3), rand(4, 5, 5) * 20 * edges,
+            edges.to(device), mask.to(device),
+        )  # fmt: skip
+
+
+# NOPE._traced's traces, by model: outside the modules, so that they are in no state dict
+_TRACES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 class NOPE(nn.Module):
     """High-level CoID matching plus low-level pose regression, dict in and dict out.
 
@@ -556,6 +606,7 @@ class NOPE(nn.Module):
         )  # fmt: skip
         self.dustbin = DustbinAssignment(c.sinkhorn_iters) if c.head == "dustbin" else None
         self.pose = PoseNetwork(c) if c.pose else None
+        self.trace_inference = True  # eval mode: encoder and consensus as a trace (high_level)
 
     def update_geomatch(self, overrides: dict[str, Any]) -> dict[str, Any]:
         """Merge `overrides` into conf.geomatch (the geometric matcher's settings, e.g.
@@ -596,13 +647,26 @@ class NOPE(nn.Module):
         extra = None if self.encoder_positions is None else self.encoder_positions(g["positions"])
         return self.encoder(g["features"], g["adjacency"], g["edge_mask"], g["mask"], extra)
 
-    def assign(self, h: Tensor, g: dict[str, Tensor], n: int, m: int) -> dict[str, Tensor]:
-        """Similarity, consensus and assignment head; outputs cut to [B x N x M]."""
-        h0, h1 = h.split(h.shape[0] // 2)
-        mask0, mask1 = g["mask"].split(h.shape[0] // 2)
-        pair_mask = (mask0.unsqueeze(-1) & mask1.unsqueeze(-2))[:, :n, :m]
+    def scores(self, h: Tensor, g: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """S and S + D [B x L x L] of the stacked graphs: similarity, then consensus."""
+        h0, h1 = h.chunk(2)  # ego, mate
         initial = self.similarity(h0, h1)
-        scores = self.consensus(initial, g)[:, :n, :m]
+        return initial, self.consensus(initial, g)
+
+    def assign(
+        self,
+        h: Tensor,
+        g: dict[str, Tensor],
+        n: int,
+        m: int,
+        scores: tuple[Tensor, Tensor] | None = None,
+    ) -> dict[str, Tensor]:
+        """Similarity, consensus and assignment head; outputs cut to [B x N x M].
+        `scores`: (S, S + D) of `self.scores`, when already computed."""
+        mask0, mask1 = g["mask"].chunk(2)
+        pair_mask = (mask0.unsqueeze(-1) & mask1.unsqueeze(-2))[:, :n, :m]
+        initial, scores = self.scores(h, g) if scores is None else scores
+        scores = scores[:, :n, :m]
         out = {
             "initial_scores": initial[:, :n, :m].masked_fill(~pair_mask, NEG),
             "scores": scores.masked_fill(~pair_mask, NEG),
@@ -663,14 +727,67 @@ class NOPE(nn.Module):
         return {"pose_t": pose_t, "pose_q": pose_q}
 
     @torch.inference_mode()
+    def high_level(
+        self, data: dict[str, Tensor]
+    ) -> tuple[dict[str, Tensor], Tensor, dict[str, Tensor]]:
+        """Stacked graphs, embeddings H and `assign`'s output, for inference (eval mode).
+
+        In eval mode the encoder and the consensus run as a TorchScript trace (`_traced`):
+        the same operations without Python's overhead between them, bit for bit the same
+        result, 1.6 ms less per real test pair one at a time (4.5 -> 2.9 ms).
+        """
+        n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
+        g = self.stack(data)
+        traced = self._traced()
+        if traced is None:
+            h = self.encode(g)
+            return g, h, self.assign(h, g, n, m)
+        keys = ("features", "positions", "adjacency", "edge_mask", "mask")
+        h, initial, final = traced(*(g[key] for key in keys))
+        return g, h, self.assign(h, g, n, m, scores=(initial, final))
+
+    def _traced(self) -> torch.jit.ScriptModule | None:
+        """A trace of `_HighLevel(self)` for eval mode, made on first use; None in training
+        mode or with `trace_inference` off. The trace shares the parameter tensors, so
+        training steps and load_state_dict's in-place copies reach it; whatever gives the
+        model new parameter tensors (.to(), .double(), load_state_dict(assign=True)) drops
+        it (`_apply`, `load_state_dict`). Assigning a new Parameter to a submodule by hand
+        does not: set trace_inference to False before doing that."""
+        if self.training or not self.trace_inference:
+            return None
+        traced = _TRACES.get(self)
+        if traced is None:
+            with warnings.catch_warnings(), torch.inference_mode():
+                # torch 2.13 calls torch.jit deprecated in favour of torch.compile, which
+                # took 45 s to compile this network here (docs/model.md)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                try:
+                    traced = torch.jit.trace(
+                        _HighLevel(self), _HighLevel.example(self), check_trace=False
+                    )
+                except (AttributeError, RuntimeError) as error:  # a torch without the tracer
+                    self.trace_inference = False
+                    warnings.warn(f"NOPE runs eagerly: tracing failed ({error})", stacklevel=2)
+                    return None
+            _TRACES[self] = traced
+        return traced
+
+    def _apply(self, fn, *args, **kwargs):
+        _TRACES.pop(self, None)  # .to(), .double(), ...: new parameter tensors
+        return super()._apply(fn, *args, **kwargs)
+
+    def load_state_dict(self, *args, **kwargs):
+        _TRACES.pop(self, None)  # with assign=True the parameters are new tensors
+        return super().load_state_dict(*args, **kwargs)
+
+    @torch.inference_mode()
     def match(
         self, data: dict[str, Tensor], pred: dict[str, Tensor] | None = None
     ) -> dict[str, Any]:
         """Thresholded Hungarian matches (nope.matching.match_batch); call in eval mode."""
         if pred is None:
-            n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
-            g = self.stack(data)
-            pred = self.assign(self.encode(g), g, n, m)
+            pred = self.high_level(data)[2]
         return matching.match_batch(
             pred["match_probs"].cpu().numpy(),
             data["ego_mask"].cpu().numpy(),
@@ -702,10 +819,7 @@ class NOPE(nn.Module):
         """
         if learned_pose not in ("auto", "always"):
             raise ValueError(f"learned_pose must be 'auto' or 'always', got {learned_pose!r}")
-        n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
-        g = self.stack(data)
-        h = self.encode(g)
-        pred = self.assign(h, g, n, m)
+        g, h, pred = self.high_level(data)
         with serial_blas():
             if self.conf.matcher == "geometric":
                 result, estimates = self._geometric_matches(data, pred, ransac_conf)

@@ -410,3 +410,67 @@ def test_serial_blas_puts_openblas_on_one_thread_and_restores_it():
         assert blas_threads() == [1] * len(before)
         raise RuntimeError("inside")
     assert blas_threads() == before
+
+
+# ---------------------------------------------------------------- the traced high level
+
+
+def high_levels(model: NOPE, data: dict[str, torch.Tensor]):
+    """high_level's (H, assign output) through the trace and eagerly."""
+    model.trace_inference = True
+    _, h, pred = model.high_level(data)
+    model.trace_inference = False
+    _, h_eager, pred_eager = model.high_level(data)
+    model.trace_inference = True
+    return (h, pred), (h_eager, pred_eager)
+
+
+@pytest.mark.parametrize(
+    "conf",
+    [{"head": "dustbin"}, {"head": "sigmoid", "encoder_positions": True}, {"consensus_steps": 0}],
+)
+def test_the_traced_high_level_equals_the_eager_one_bit_for_bit(conf):
+    """One trace serves every batch and graph size, empty and single-node graphs too."""
+    torch.manual_seed(0)
+    model = NOPE({**SMALL, **conf}).eval()
+    rng = np.random.default_rng(1)
+    batches = [
+        collate([synthetic_pair(rng, 9)]),
+        collate([synthetic_pair(rng, n, overlap=n % 2 == 0) for n in (4, 13, 7)]),
+        collate_graphs([random_graph(rng, 0)], [random_graph(rng, 5)]),
+        collate_graphs([random_graph(rng, 1)], [random_graph(rng, 0)]),
+        collate_graphs([random_graph(rng, 0)], [random_graph(rng, 0)]),
+    ]
+    for data in batches:
+        (h, pred), (h_eager, pred_eager) = high_levels(model, data)
+        assert torch.equal(h, h_eager)
+        for key in pred_eager:
+            assert torch.equal(pred[key], pred_eager[key]), key
+    a = model.predict(batches[1])
+    model.trace_inference = False
+    b = model.predict(batches[1])
+    np.testing.assert_array_equal(a["matches0"], b["matches0"])
+    np.testing.assert_array_equal(a["pose"], b["pose"])
+
+
+def test_the_trace_follows_the_parameters_and_stays_out_of_the_state_dict():
+    torch.manual_seed(0)
+    model = NOPE(SMALL).eval()
+    keys = set(model.state_dict())
+    data = collate([synthetic_pair(np.random.default_rng(2), 8)])
+    model.high_level(data)  # traces
+    assert set(model.state_dict()) == keys
+    other = NOPE(SMALL).state_dict()  # other weights, copied in place
+    model.load_state_dict(other)
+    (h, _), (h_eager, _) = high_levels(model, data)
+    assert torch.equal(h, h_eager)
+    with torch.no_grad():  # an in-place update, as an optimizer step makes
+        model.encoder.input_proj.weight.mul_(1.5)
+    (h, _), (h_eager, _) = high_levels(model, data)
+    assert torch.equal(h, h_eager)
+    model.double()  # new parameter tensors: traced again, in float64
+    data64 = {k: v.double() if v.is_floating_point() else v for k, v in data.items()}
+    (h, _), (h_eager, _) = high_levels(model, data64)
+    assert h.dtype == torch.float64 and torch.equal(h, h_eager)
+    model.train()  # training never uses the trace
+    assert model._traced() is None
