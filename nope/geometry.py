@@ -496,8 +496,15 @@ def ransac_poses(
 
 
 def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
-    """Within 0.5 m and 1 degree of each other."""
-    return bool(translation_error(a, b) < 0.5 and rotation_error_deg(a[3:], b[3:]) < 1.0)
+    """Within 0.5 m and 1 degree of each other: translation_error and rotation_error_deg of
+    two [7] poses, on Python floats (a RANSAC compares every pose it refines with every
+    pose found, where numpy's per-call cost on 7 numbers dominated)."""
+    (*ta, wa, xa, ya, za), (*tb, wb, xb, yb, zb) = a.tolist(), b.tolist()
+    if math.dist(ta, tb) >= 0.5:
+        return False
+    dot = abs(wa * wb + xa * xb + ya * yb + za * zb)
+    dot /= math.hypot(wa, xa, ya, za) * math.hypot(wb, xb, yb, zb)
+    return math.degrees(2.0 * math.acos(min(dot, 1.0))) < 1.0
 
 
 def translation_error(pose: np.ndarray, gt: np.ndarray) -> np.ndarray:

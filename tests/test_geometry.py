@@ -352,3 +352,17 @@ def test_mahalanobis_matches_an_explicit_inverse():
     zero = mahalanobis2(r[0], t[0], src, exact, PointNoise.of(src), PointNoise.of(exact))
     assert zero.shape == (7,)
     assert (zero >= 0).all() and (zero < 1e-9).all()
+
+
+def test_same_pose_agrees_with_the_error_functions():
+    from nope.geometry import _same_pose
+
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        yaw = rng.uniform(-3, 3)
+        a = np.r_[rng.normal(0, 1, 3), quaternion_from_yaw(yaw)]
+        turn = np.radians(rng.uniform(-2.0, 2.0))  # around the 1 degree bound
+        b = np.r_[a[:3] + rng.normal(0, 0.3, 3), quaternion_from_yaw(yaw + turn)]
+        b[3:] *= rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2.0)  # sign and scale: same rotation
+        expected = translation_error(a, b) < 0.5 and rotation_error_deg(a[3:], b[3:]) < 1.0
+        assert _same_pose(a, b) == expected
