@@ -734,7 +734,7 @@ class NOPE(nn.Module):
 
         In eval mode the encoder and the consensus run as a TorchScript trace (`_traced`):
         the same operations without Python's overhead between them, bit for bit the same
-        result, 1.6 ms less per real test pair one at a time (4.5 -> 2.9 ms).
+        result, 1.7 ms less per real test pair one at a time (4.4 -> 2.7 ms).
         """
         n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
         g = self.stack(data)
