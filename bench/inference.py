@@ -159,10 +159,11 @@ def measure(model, sizes, batch: int, min_seconds: float, seed: int) -> dict[str
     return {"cells": results, "overlap_share": overlap_share}
 
 
-def real_pairs(model, data_dir: str | Path, count: int) -> dict[str, float]:
+def real_pairs(model, data_dir: str | Path, count: int, min_seconds: float) -> dict[str, float]:
     """`model.predict` one pair at a time on `count` test pairs of a dataset (evenly spaced
     over its test split), and how that time splits between the network (stack, encoder,
-    assignment) and the geometric matcher, each timed on its own over the same pairs."""
+    assignment) and the geometric matcher, each timed on its own over the same pairs (as
+    `timed`, cycling over them for at least `min_seconds`)."""
     import torch
 
     from nope.batch import collate
@@ -178,11 +179,7 @@ def real_pairs(model, data_dir: str | Path, count: int) -> dict[str, float]:
         return model.high_level(data)[2]
 
     def per_pair_ms(call, inputs) -> float:
-        call(*inputs[0])
-        began = time.perf_counter()
-        for item in inputs:
-            call(*item)
-        return (time.perf_counter() - began) / len(inputs) * 1e3
+        return 1e3 / timed(lambda item: call(*item), inputs, 1, min_seconds)["pairs_per_s"]
 
     with torch.inference_mode():
         predict = per_pair_ms(model.predict, [(d,) for d in singles])
@@ -387,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
     real = None
     if args.data:
         try:
-            real = real_pairs(model, args.data, 20 if args.quick else args.real_pairs)
+            real = real_pairs(model, args.data, 20 if args.quick else args.real_pairs, seconds)
         except (FileNotFoundError, ValueError) as error:
             print(f"inference: error: {error}", file=sys.stderr)
             return 2
