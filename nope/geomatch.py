@@ -179,56 +179,51 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
         mate[cols], ego[rows], probs[rows, cols], nodes=(rows, cols), count=c["alternatives"],
         noise=(noise[1].take(cols), noise[0].take(rows)), **ransac,
     )  # fmt: skip
+    poses = [est.pose for est in estimates if est.num_inliers >= 2]
+    if not poses:
+        return nothing
+    # Every alternative at once, in the numpy calls of one (each to the bit as alone)
+    poses = np.stack(poses)  # [A x 7]
+    rotations = quaternion_to_matrix(poses[:, 3:7])
+    d2 = geometry.pairwise_mahalanobis2(rotations, poses[:, :3], mate, ego, noise[1], noise[0])
+    expected = np.minimum(  # objects both cameras should see, under each pose
+        np.count_nonzero(_visible(transform_points(poses, mate, rotations), c), axis=-1),
+        np.count_nonzero(_visible(inverse_transform_points(poses, ego, rotations), c), axis=-1),
+    ).tolist()
     best, best_score = nothing, -np.inf
-    for est in estimates:
-        if est.num_inliers < 2:
-            continue
-        r = quaternion_to_matrix(est.pose[3:7])  # made once for the three uses below
-        matches, residuals = _assign(ego, mate, probs, est.pose, r, c["min_score"], noise, rc)
-        expected = min(
-            np.count_nonzero(_visible(transform_points(est.pose, mate, r), c)),  # the ego sees
-            np.count_nonzero(_visible(inverse_transform_points(est.pose, ego, r), c)),  # and back
-        )
+    for pose, pose_d2, pose_expected in zip(poses, d2, expected):
+        matches, residuals = _assign(probs, pose_d2, c["min_score"], rc["inlier_chi2"])
         # Among the alternatives, matched objects count for a pose and objects it says both
         # cameras see but nobody matched count against it (ties: the better MSAC score).
-        score = len(matches) - c["unmatched_penalty"] * max(expected - len(matches), 0)
+        score = len(matches) - c["unmatched_penalty"] * max(pose_expected - len(matches), 0)
         if score > best_score:
             scores = probs[matches[:, 0], matches[:, 1]].astype(np.float32)
-            share = len(matches) / max(expected, 1)
+            share = len(matches) / max(pose_expected, 1)
             residual = float(residuals.mean()) if len(residuals) else 0.0
             best = GeometricMatches(
-                matches, scores, est.pose, len(matches), share, False, int(expected), residual
+                matches, scores, pose, len(matches), share, False, pose_expected, residual
             )
             best_score = score
     return best
 
 
 def _visible(points: np.ndarray, c: dict[str, Any]) -> np.ndarray:
-    """Which points [K x 3] of a camera's vehicle frame lie in its field of view and range."""
-    bearing = np.abs(np.arctan2(points[:, 1], points[:, 0]))
-    reach = row_norms(points[:, :2])
+    """Which points [... x 3] of a camera's vehicle frame lie in its field of view and range."""
+    bearing = np.abs(np.arctan2(points[..., 1], points[..., 0]))
+    reach = row_norms(points[..., :2])
     return (bearing < np.radians(c["view_half_angle_deg"])) & (reach < c["view_range_m"])
 
 
 def _assign(
-    ego: np.ndarray,
-    mate: np.ndarray,
-    probs: np.ndarray,
-    pose: np.ndarray,
-    rotation: np.ndarray,
-    min_score: float,
-    noise: tuple[geometry.PointNoise, geometry.PointNoise],
-    rc: dict[str, Any],
+    probs: np.ndarray, d2: np.ndarray, min_score: float, inlier_chi2: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One-to-one matches [K x 2] under `pose` (inliers of it, likeliest and closest first)
-    and their squared Mahalanobis distances / inlier_chi2 [K]; `rotation` is the pose's
-    matrix, `noise` (ego's, mate's) PointNoise and `rc` the full nope.geometry conf."""
-    noise_ego, noise_mate = noise
-    d2 = geometry.pairwise_mahalanobis2(rotation, pose[:3], mate, ego, noise_mate, noise_ego)
-    admissible = (d2 < rc["inlier_chi2"]) & (probs >= min_score)
+    """One-to-one matches [K x 2] under a pose (inliers of it, likeliest and closest first)
+    and their squared Mahalanobis distances / inlier_chi2 [K], from the probabilities and
+    the pose's squared Mahalanobis distances d2, both [N x M] (ego node, mate node)."""
+    admissible = (d2 < inlier_chi2) & (probs >= min_score)
     if not admissible.any():
         return np.zeros((0, 2), np.int64), np.zeros(0)
-    scaled = d2 / rc["inlier_chi2"]
+    scaled = d2 / inlier_chi2
     i, j = linear_sum_assignment(np.where(admissible, scaled - probs, 1e6))
     i, j = i[admissible[i, j]], j[admissible[i, j]]
     return np.stack([i, j], 1).astype(np.int64), scaled[i, j]

@@ -244,15 +244,18 @@ def pairwise_mahalanobis2(
     noise_src: PointNoise,
     noise_dst: PointNoise,
 ) -> np.ndarray:
-    """`mahalanobis2` of one model for every (dst i, src j) pair: [N x M]."""
-    moved = np.asarray(src, np.float64) @ r.T + t  # [M x 3]
+    """`mahalanobis2` of one model for every (dst i, src j) pair: [N x M]; of H models
+    (r [H x 3 x 3], t [H x 3]) [H x N x M], each to the bit what it gives alone."""
+    r_t = np.swapaxes(r, -1, -2)
+    moved = np.asarray(src, np.float64) @ r_t + t[..., None, :]  # [... x M x 3]
     e = np.asarray(dst, np.float64)
-    v, p = noise_src.ray @ r.T, noise_dst.ray
-    dd = (moved * moved).sum(1) + (e * e).sum(1)[:, None] - 2.0 * e @ moved.T
-    x1 = p @ moved.T - (p * e).sum(1)[:, None]
-    x2 = (v * moved).sum(1) - e @ v.T
+    v, p = noise_src.ray @ r_t, noise_dst.ray
+    moved_t, v_t = np.swapaxes(moved, -1, -2), np.swapaxes(v, -1, -2)
+    dd = (moved * moved).sum(-1)[..., None, :] + (e * e).sum(1)[:, None] - 2.0 * e @ moved_t
+    x1 = p @ moved_t - (p * e).sum(1)[:, None]
+    x2 = (v * moved).sum(-1)[..., None, :] - e @ v_t
     alpha = noise_dst.alpha[:, None] + noise_src.alpha
-    return _woodbury(dd, x1, x2, p @ v.T, alpha, noise_dst.beta[:, None], noise_src.beta)
+    return _woodbury(dd, x1, x2, p @ v_t, alpha, noise_dst.beta[:, None], noise_src.beta)
 
 
 # Both depend only on their arguments, and RANSAC asks for the same few on every pair:

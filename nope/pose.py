@@ -90,16 +90,19 @@ def relative_pose(parent_in_world: np.ndarray, child_in_world: np.ndarray) -> np
 def transform_points(
     pose: np.ndarray, points: np.ndarray, rotation: np.ndarray | None = None
 ) -> np.ndarray:
-    """Apply a [7] pose to points [N x 3]; `rotation`: its [3 x 3] matrix, if already made."""
-    r = quaternion_to_matrix(np.asarray(pose)[3:7]) if rotation is None else rotation
-    return np.asarray(points, dtype=np.float64) @ r.T + np.asarray(pose, dtype=np.float64)[:3]
+    """Apply a [7] pose to points [N x 3], or [H x 7] poses each to all of them ([H x N x
+    3]); `rotation`: the poses' [... x 3 x 3] matrices, if already made."""
+    pose = np.asarray(pose, dtype=np.float64)
+    r = quaternion_to_matrix(pose[..., 3:7]) if rotation is None else rotation
+    return np.asarray(points, dtype=np.float64) @ np.swapaxes(r, -1, -2) + pose[..., None, :3]
 
 
 def inverse_transform_points(
     pose: np.ndarray, points: np.ndarray, rotation: np.ndarray | None = None
 ) -> np.ndarray:
     """Points [N x 3] of the parent frame into the frame the [7] pose places: R^T (p - t);
-    `rotation`: the pose's [3 x 3] matrix, if already made."""
+    [H x N x 3] for [H x 7] poses. `rotation`: their [... x 3 x 3] matrices, if already
+    made."""
     pose = np.asarray(pose, dtype=np.float64)
-    r = quaternion_to_matrix(pose[3:7]) if rotation is None else rotation
-    return (np.asarray(points, dtype=np.float64) - pose[:3]) @ r
+    r = quaternion_to_matrix(pose[..., 3:7]) if rotation is None else rotation
+    return (np.asarray(points, dtype=np.float64) - pose[..., None, :3]) @ r

@@ -288,6 +288,13 @@ def test_transform_matches_the_pose_convention():
     ego = rng.normal(size=(4, 3))
     np.testing.assert_allclose(transform_points(pose, mate_view(pose, ego)), ego, atol=1e-9)
     np.testing.assert_allclose(inverse_transform_points(pose, ego), mate_view(pose, ego), atol=1e-9)
+    # Several poses at once: each one's points exactly as it moves them alone.
+    poses = np.stack([pose, random_pose(rng), random_pose(rng, planar=True)])
+    for transform in (transform_points, inverse_transform_points):
+        moved = transform(poses, ego)
+        assert moved.shape == (3, 4, 3)
+        for h in range(3):
+            np.testing.assert_array_equal(moved[h], transform(poses[h], ego))
 
 
 def test_combine_prefers_geometry_with_three_inliers():
@@ -347,6 +354,13 @@ def test_mahalanobis_matches_an_explicit_inverse():
                          PointNoise.of(np.repeat(dst[2:3], 7, 0))),
             rtol=1e-8, atol=1e-9,
         )  # fmt: skip
+    # Pairwise for several models at once: each model's [N x M] exactly as it gives alone
+    # (the geometric matcher scores its alternative poses together and relies on that).
+    together = pairwise_mahalanobis2(r, t, src, dst, noise_src, noise_dst)
+    assert together.shape == (5, 7, 7)
+    for h in range(5):
+        alone = pairwise_mahalanobis2(r[h], t[h], src, dst, noise_src, noise_dst)
+        np.testing.assert_array_equal(together[h], alone)
     # One model gives [K]; matches it explains exactly score 0, never a rounding error below.
     exact = src @ r[0].T + t[0]
     zero = mahalanobis2(r[0], t[0], src, exact, PointNoise.of(src), PointNoise.of(exact))
