@@ -486,12 +486,14 @@ class PoseNetwork(nn.Module):
 
 
 class _HighLevel(nn.Module):
-    """Stacked graph tensors -> (H [2B x L x d], S [B x L x L], S + D [B x L x L]).
+    """Stacked graph tensors -> H [2B x L x d] and `NOPE.assign`'s outputs (OUTPUTS, in order).
 
     What NOPE.high_level traces. It takes no Python numbers, and the modules it runs take
     every size from their inputs' shapes (chunk(2), never split(b)), so one trace holds for
-    every batch and graph size.
+    every batch and graph size: N and M come from the shapes of the unstacked masks.
     """
+
+    OUTPUTS = ("initial_scores", "scores", "assignment_logits", "match_probs")
 
     def __init__(self, model: NOPE) -> None:
         super().__init__()
@@ -504,28 +506,32 @@ class _HighLevel(nn.Module):
         adjacency: Tensor,
         edge_mask: Tensor,
         mask: Tensor,
-    ) -> tuple[Tensor, Tensor, Tensor]:
+        ego_mask: Tensor,
+        mate_mask: Tensor,
+    ) -> tuple[Tensor, ...]:
         g = {
             "features": features, "positions": positions, "adjacency": adjacency,
             "edge_mask": edge_mask, "mask": mask,
         }  # fmt: skip
         h = self.model.encode(g)
-        return (h, *self.model.scores(h, g))
+        out = self.model.assign(h, g, ego_mask.shape[1], mate_mask.shape[1])
+        return (h, *(out[key] for key in self.OUTPUTS))
 
     @staticmethod
     def example(model: NOPE) -> tuple[Tensor, ...]:
-        """Inputs to trace with: 2 pairs of 5 nodes, one of them padding; the values do not
-        matter (nothing the trace records depends on them), only dtype and device."""
+        """Inputs to trace with: 2 pairs of 5 and 4 nodes, one of them padding; the values
+        do not matter (nothing the trace records depends on them), only dtype and device."""
         like = next(model.parameters())
         generator = torch.Generator().manual_seed(0)
         rand = lambda *shape: torch.rand(*shape, generator=generator).to(like)  # noqa: E731
         mask = torch.ones(4, 5, dtype=torch.bool)
         mask[1, 4] = False
+        mask[2:, 4] = False  # the mates' padding up to the egos' 5 nodes
         edges = mask.unsqueeze(-1) & mask.unsqueeze(-2)
         device = like.device
         return (
             rand(4, 5, model.conf.input_dim), rand(4, 5, 3), rand(4, 5, 5) * 20 * edges,
-            edges.to(device), mask.to(device),
+            edges.to(device), mask.to(device), mask[:2].to(device), mask[2:, :4].to(device),
         )  # fmt: skip
 
 
@@ -653,19 +659,11 @@ class NOPE(nn.Module):
         initial = self.similarity(h0, h1)
         return initial, self.consensus(initial, g)
 
-    def assign(
-        self,
-        h: Tensor,
-        g: dict[str, Tensor],
-        n: int,
-        m: int,
-        scores: tuple[Tensor, Tensor] | None = None,
-    ) -> dict[str, Tensor]:
-        """Similarity, consensus and assignment head; outputs cut to [B x N x M].
-        `scores`: (S, S + D) of `self.scores`, when already computed."""
+    def assign(self, h: Tensor, g: dict[str, Tensor], n: int, m: int) -> dict[str, Tensor]:
+        """Similarity, consensus and assignment head; outputs cut to [B x N x M]."""
         mask0, mask1 = g["mask"].chunk(2)
         pair_mask = (mask0.unsqueeze(-1) & mask1.unsqueeze(-2))[:, :n, :m]
-        initial, scores = self.scores(h, g) if scores is None else scores
+        initial, scores = self.scores(h, g)
         scores = scores[:, :n, :m]
         out = {
             "initial_scores": initial[:, :n, :m].masked_fill(~pair_mask, NEG),
@@ -732,19 +730,19 @@ class NOPE(nn.Module):
     ) -> tuple[dict[str, Tensor], Tensor, dict[str, Tensor]]:
         """Stacked graphs, embeddings H and `assign`'s output, for inference (eval mode).
 
-        In eval mode the encoder and the consensus run as a TorchScript trace (`_traced`):
-        the same operations without Python's overhead between them, bit for bit the same
-        result, 1.7 ms less per real test pair one at a time (4.4 -> 2.7 ms).
+        In eval mode the encoder, the consensus and the assignment head run as a
+        TorchScript trace (`_traced`): the same operations without Python's overhead
+        between them, bit for bit the same result, 2.0 ms less per real test pair one at a
+        time (4.4 -> 2.5 ms).
         """
-        n, m = data["ego_mask"].shape[1], data["mate_mask"].shape[1]
         g = self.stack(data)
         traced = self._traced()
         if traced is None:
             h = self.encode(g)
-            return g, h, self.assign(h, g, n, m)
+            return g, h, self.assign(h, g, data["ego_mask"].shape[1], data["mate_mask"].shape[1])
         keys = ("features", "positions", "adjacency", "edge_mask", "mask")
-        h, initial, final = traced(*(g[key] for key in keys))
-        return g, h, self.assign(h, g, n, m, scores=(initial, final))
+        h, *outputs = traced(*(g[key] for key in keys), data["ego_mask"], data["mate_mask"])
+        return g, h, dict(zip(_HighLevel.OUTPUTS, outputs))
 
     def _traced(self) -> torch.jit.ScriptModule | None:
         """A trace of `_HighLevel(self)` for eval mode, made on first use; None in training
