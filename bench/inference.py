@@ -168,7 +168,6 @@ def real_pairs(model, data_dir: str | Path, count: int, min_seconds: float) -> d
 
     from nope.batch import collate
     from nope.dataset import Dataset
-    from nope.model import serial_blas
 
     dataset = Dataset(data_dir, "test")
     step = max(1, len(dataset) // count)
@@ -185,8 +184,7 @@ def real_pairs(model, data_dir: str | Path, count: int, min_seconds: float) -> d
         predict = per_pair_ms(model.predict, [(d,) for d in singles])
         net = per_pair_ms(network, [(d,) for d in singles])
         outputs = [(d, network(d), None) for d in singles]
-        with serial_blas():
-            geometry = per_pair_ms(model._geometric_matches, outputs)
+        geometry = per_pair_ms(model._geometric_matches, outputs)
     return {
         "pairs": len(pairs),
         "nodes_mean": float(np.mean([(p.ego.num_nodes + p.mate.num_nodes) / 2 for p in pairs])),

@@ -69,31 +69,12 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from threadpoolctl import ThreadpoolController
 from torch import Tensor, nn
 
 from nope import geomatch, geometry, matching
 
 NEG = -1e4  # fill for masked logits: sigmoid and exp of it are exactly 0 in float32
 NEG_BIG = -1e9  # additive attention mask: far below any logit, yet finite (no inf - inf)
-
-
-_threadpools: ThreadpoolController | None = None  # made on first use: it scans loaded libraries
-
-
-def serial_blas():
-    """Context in which numpy's and scipy's OpenBLAS run on one thread.
-
-    predict() alternates torch (its own OpenMP pool) with numpy geometry. An OpenBLAS product
-    big enough to go multi-threaded leaves its threads spinning after it returns, and on two
-    cores they then starve torch's threads: a 40-node predict took 36 ms with both pools
-    active and 14 ms with OpenBLAS on one thread. The geometry's products are small, so one
-    thread costs them nothing. Entering and leaving costs about 40 us.
-    """
-    global _threadpools
-    if _threadpools is None:
-        _threadpools = ThreadpoolController()
-    return _threadpools.limit(limits=1, user_api="blas")
 
 
 def masked_softmax(logits: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
@@ -818,12 +799,11 @@ class NOPE(nn.Module):
         if learned_pose not in ("auto", "always"):
             raise ValueError(f"learned_pose must be 'auto' or 'always', got {learned_pose!r}")
         g, h, pred = self.high_level(data)
-        with serial_blas():
-            if self.conf.matcher == "geometric":
-                result, estimates = self._geometric_matches(data, pred, ransac_conf)
-            else:
-                result = self.match(data, pred)
-                estimates = self._ransac_on_matches(data, result, ransac_conf)
+        if self.conf.matcher == "geometric":
+            result, estimates = self._geometric_matches(data, pred, ransac_conf)
+        else:
+            result = self.match(data, pred)
+            estimates = self._ransac_on_matches(data, result, ransac_conf)
         b = len(result["num_matches"])
         success = np.array([e.success for e in estimates], bool)
         need = np.ones(b, bool) if learned_pose == "always" else result["overlap"] & ~success

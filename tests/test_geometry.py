@@ -9,7 +9,6 @@ from scipy.spatial.transform import Rotation
 from nope.geometry import (
     PointNoise,
     RansacResult,
-    _PlanarFit,
     chordal_error,
     combine,
     kabsch,
@@ -175,6 +174,23 @@ def planar_objective(mate, ego, w, yaw, tx, ty, yaw_of_covariance):
     return float(sum(wk * ek @ np.linalg.solve(sk[:2, :2], ek) for wk, ek, sk in zip(w, e, cov)))
 
 
+def planar_refit(mate, ego, w, r, t):
+    """The RANSAC's planar refit (nope.geometry_kernels.refit_planar) of mate onto ego from
+    the model (r, t), with the default noise model."""
+    from nope.geometry_kernels import refit_planar
+
+    (alpha_s, beta_s, ray_s), (alpha_d, beta_d, ray_d) = (
+        PointNoise.of(mate).arrays(),
+        PointNoise.of(ego).arrays(),
+    )
+    alpha = alpha_s + alpha_d
+    fixed = np.stack([
+        alpha + beta_d * ray_d[:, 0] ** 2, beta_d * ray_d[:, 0] * ray_d[:, 1],
+        alpha + beta_d * ray_d[:, 1] ** 2,
+    ], 1)  # fmt: skip
+    return refit_planar(w, r, np.asarray(t, np.float64), mate, ego, ray_s, beta_s, fixed)
+
+
 def test_planar_refit_is_exact_without_noise_and_stationary_with_it():
     """The Gauss-Newton refit lands on the true pose from 25 degrees and 6 m away when the
     points are exact; with noise its result is a stationary point of the ML objective
@@ -187,15 +203,13 @@ def test_planar_refit_is_exact_without_noise_and_stationary_with_it():
     w[[1, 4]] = 0.0  # weight 0: not used
     true_yaw = np.arctan2(*quaternion_to_matrix(pose[3:7])[[1, 0], 0])
     start_r = quaternion_to_matrix(quaternion_from_yaw(true_yaw + np.radians(25)))
-    fit = _PlanarFit(mate, ego, PointNoise.of(mate), PointNoise.of(ego))
-    r, t = fit(w, start_r, pose[:3] + [6.0, -4.0, 1.0])
+    r, t = planar_refit(mate, ego, w, start_r, pose[:3] + [6.0, -4.0, 1.0])
     np.testing.assert_allclose(r, quaternion_to_matrix(pose[3:7]), atol=1e-6)
     np.testing.assert_allclose(t[:2], pose[:2], atol=1e-5)
     assert t[2] == pytest.approx(np.average(ego[:, 2] - mate[:, 2], weights=w))
 
     ego_noisy = ray_noise(rng, ego, 0.05)
-    fit = _PlanarFit(mate, ego_noisy, PointNoise.of(mate), PointNoise.of(ego_noisy))
-    r, t = fit(w, quaternion_to_matrix(pose[3:7]), pose[:3])
+    r, t = planar_refit(mate, ego_noisy, w, quaternion_to_matrix(pose[3:7]), pose[:3])
     yaw = np.arctan2(r[1, 0], r[0, 0])
     best = planar_objective(mate, ego_noisy, w, yaw, t[0], t[1], yaw)
     for axis in range(3):
@@ -369,7 +383,7 @@ def test_mahalanobis_matches_an_explicit_inverse():
 
 
 def test_same_pose_agrees_with_the_error_functions():
-    from nope.geometry import _same_pose
+    from nope.geometry_kernels import same_pose
 
     rng = np.random.default_rng(0)
     for _ in range(500):
@@ -379,7 +393,8 @@ def test_same_pose_agrees_with_the_error_functions():
         b = np.r_[a[:3] + rng.normal(0, 0.3, 3), quaternion_from_yaw(yaw + turn)]
         b[3:] *= rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2.0)  # sign and scale: same rotation
         expected = translation_error(a, b) < 0.5 and rotation_error_deg(a[3:], b[3:]) < 1.0
-        assert _same_pose(a, b) == expected
+        r_a, r_b = quaternion_to_matrix(a[3:]), quaternion_to_matrix(b[3:])
+        assert same_pose(r_a, a[:3], r_b, b[:3]) == expected
 
 
 def test_point_noise_of_selected_points_is_the_selection_of_the_noise():

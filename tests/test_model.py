@@ -10,7 +10,7 @@ from nope.batch import canonical_order, canonicalize, collate, collate_graphs
 from nope.dataset import PairRecord
 from nope.graph import ObservationGraph
 from nope.losses import NOPELoss, balanced_bce, chordal_loss, dustbin_nll
-from nope.model import NOPE, serial_blas
+from nope.model import NOPE
 from nope.pose import quaternion_from_yaw
 
 D = 384
@@ -394,22 +394,6 @@ def test_overfits_a_tiny_synthetic_dataset():
     result = model.predict(data)
     overlap = data["overlap"].numpy()
     assert (result["overlap"] == overlap).mean() >= 0.9
-
-
-def test_serial_blas_puts_openblas_on_one_thread_and_restores_it():
-    """predict's geometry runs with numpy's OpenBLAS on one thread (its idle helper threads
-    would spin against torch's); the setting is undone on leaving, even after an error."""
-    from threadpoolctl import threadpool_info
-
-    def blas_threads() -> list[int]:
-        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
-
-    before = blas_threads()
-    assert before  # numpy's OpenBLAS at least
-    with pytest.raises(RuntimeError), serial_blas():
-        assert blas_threads() == [1] * len(before)
-        raise RuntimeError("inside")
-    assert blas_threads() == before
 
 
 # ---------------------------------------------------------------- the traced high level
