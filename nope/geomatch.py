@@ -47,7 +47,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment, minimize
 
 from nope import geometry
-from nope.pose import inverse_transform_points, quaternion_to_matrix, row_norms, transform_points
+from nope import geometry_kernels as kernels
 
 default_conf: dict[str, Any] = {
     "candidates_per_node": 3,  # each ego node proposes its best-scored mate nodes
@@ -119,8 +119,8 @@ def verifier_features(found: GeometricMatches) -> np.ndarray:
 
 def verified_probability(found: GeometricMatches, weights: Sequence[float]) -> float:
     """The verifier's P(the pose is right) for an undecided outcome."""
-    weights = np.asarray(weights, np.float64)
-    z = float(verifier_features(found)[: len(weights)] @ weights)
+    features = verifier_features(found).tolist()  # Python floats: a few numbers
+    z = math.fsum(float(w) * f for w, f in zip(weights, features))
     return 1.0 / (1.0 + math.exp(-min(max(z, -50.0), 50.0)))
 
 
@@ -158,20 +158,16 @@ def decide(found: GeometricMatches, conf: dict[str, Any] | None = None) -> Geome
 def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricMatches:
     """Steps 1 to 3, with the evidence for step 4 but no decision yet (overlap False)."""
     c = {**default_conf, **(conf or {})}
-    ego = np.asarray(ego_positions, np.float64).reshape(-1, 3)
-    mate = np.asarray(mate_positions, np.float64).reshape(-1, 3)
-    probs = np.asarray(probs, np.float64).reshape(len(ego), len(mate))
+    ego = np.ascontiguousarray(np.reshape(ego_positions, (-1, 3)), np.float64)
+    mate = np.ascontiguousarray(np.reshape(mate_positions, (-1, 3)), np.float64)
+    probs = np.ascontiguousarray(np.reshape(probs, (len(ego), len(mate))), np.float64)
     nothing = GeometricMatches(
         np.zeros((0, 2), np.int64), np.zeros(0, np.float32), geometry.IDENTITY_POSE.copy(),
         0, 0.0, False,
     )  # fmt: skip
     if probs.size == 0:
         return nothing
-    top = np.argsort(-probs, axis=1, kind="stable")[:, : c["candidates_per_node"]]
-    rows = np.repeat(np.arange(len(ego)), top.shape[1])
-    cols = top.ravel()
-    keep = probs[rows, cols] >= c["min_score"]
-    rows, cols = rows[keep], cols[keep]
+    rows, cols = kernels.candidates(probs, int(c["candidates_per_node"]), float(c["min_score"]))
     rc = {**geometry.default_conf, **(ransac_conf or {})}
     noise = geometry.PointNoise.of(ego, rc), geometry.PointNoise.of(mate, rc)  # every pose's
     ransac = {"hypothesis_pool": c["hypothesis_pool"], "min_inliers": 2, **(ransac_conf or {})}
@@ -179,54 +175,47 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
         mate[cols], ego[rows], probs[rows, cols], nodes=(rows, cols), count=c["alternatives"],
         noise=(noise[1].take(cols), noise[0].take(rows)), **ransac,
     )  # fmt: skip
-    poses = [est.pose for est in estimates if est.num_inliers >= 2]
-    if not poses:
+    estimates = [est for est in estimates if est.num_inliers >= 2]
+    if not estimates:
         return nothing
-    # Every alternative at once, in the numpy calls of one (each to the bit as alone)
-    poses = np.stack(poses)  # [A x 7]
-    rotations = quaternion_to_matrix(poses[:, 3:7])
-    d2 = geometry.pairwise_mahalanobis2(rotations, poses[:, :3], mate, ego, noise[1], noise[0])
-    expected = np.minimum(  # objects both cameras should see, under each pose
-        np.count_nonzero(_visible(transform_points(poses, mate, rotations), c), axis=-1),
-        np.count_nonzero(_visible(inverse_transform_points(poses, ego, rotations), c), axis=-1),
-    ).tolist()
+    # Every alternative at once: distances, co-visible objects and assignment costs
+    poses = np.stack([est.pose for est in estimates])  # [A x 7]
+    rotations = np.stack([est.rotation for est in estimates])
+    translations = np.ascontiguousarray(poses[:, :3])
+    admissible, scaled, costs = kernels.assignment_costs(  # each [A x N x M]
+        rotations, translations, ego, mate, probs, noise[0].arrays(), noise[1].arrays(),
+        float(rc["inlier_chi2"]), float(c["min_score"]),
+    )  # fmt: skip
+    expected = kernels.covisible(
+        rotations, translations, ego, mate,
+        math.radians(c["view_half_angle_deg"]), float(c["view_range_m"]),
+    ).tolist()  # fmt: skip
     best, best_score = nothing, -np.inf
-    for pose, pose_d2, pose_expected in zip(poses, d2, expected):
-        matches, residuals = _assign(probs, pose_d2, c["min_score"], rc["inlier_chi2"])
+    for a, pose in enumerate(poses):
+        matches = _assign(costs[a], admissible[a])
         # Among the alternatives, matched objects count for a pose and objects it says both
         # cameras see but nobody matched count against it (ties: the better MSAC score).
-        score = len(matches) - c["unmatched_penalty"] * max(pose_expected - len(matches), 0)
+        score = len(matches) - c["unmatched_penalty"] * max(expected[a] - len(matches), 0)
         if score > best_score:
-            scores = probs[matches[:, 0], matches[:, 1]].astype(np.float32)
-            share = len(matches) / max(pose_expected, 1)
-            residual = float(residuals.mean()) if len(residuals) else 0.0
+            i, j = matches[:, 0], matches[:, 1]
+            scores = probs[i, j].astype(np.float32)
+            share = len(matches) / max(expected[a], 1)
+            residual = float(scaled[a, i, j].mean()) if len(matches) else 0.0
             best = GeometricMatches(
-                matches, scores, pose, len(matches), share, False, pose_expected, residual
+                matches, scores, pose, len(matches), share, False, expected[a], residual
             )
             best_score = score
     return best
 
 
-def _visible(points: np.ndarray, c: dict[str, Any]) -> np.ndarray:
-    """Which points [... x 3] of a camera's vehicle frame lie in its field of view and range."""
-    bearing = np.abs(np.arctan2(points[..., 1], points[..., 0]))
-    reach = row_norms(points[..., :2])
-    return (bearing < np.radians(c["view_half_angle_deg"])) & (reach < c["view_range_m"])
-
-
-def _assign(
-    probs: np.ndarray, d2: np.ndarray, min_score: float, inlier_chi2: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """One-to-one matches [K x 2] under a pose (inliers of it, likeliest and closest first)
-    and their squared Mahalanobis distances / inlier_chi2 [K], from the probabilities and
-    the pose's squared Mahalanobis distances d2, both [N x M] (ego node, mate node)."""
-    admissible = (d2 < inlier_chi2) & (probs >= min_score)
+def _assign(costs: np.ndarray, admissible: np.ndarray) -> np.ndarray:
+    """One-to-one matches [K x 2] (ego node, mate node) among the admissible pairs [N x M]
+    of minimal total cost (Hungarian)."""
     if not admissible.any():
-        return np.zeros((0, 2), np.int64), np.zeros(0)
-    scaled = d2 / inlier_chi2
-    i, j = linear_sum_assignment(np.where(admissible, scaled - probs, 1e6))
-    i, j = i[admissible[i, j]], j[admissible[i, j]]
-    return np.stack([i, j], 1).astype(np.int64), scaled[i, j]
+        return np.zeros((0, 2), np.int64)
+    i, j = linear_sum_assignment(costs)
+    keep = admissible[i, j]
+    return np.stack([i[keep], j[keep]], 1).astype(np.int64)
 
 
 def fit_verifier(

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from nope import geometry_kernels as kernels
-from nope.pose import matrix_to_quaternion, row_norms
+from nope.pose import matrix_to_quaternion
 
 IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
@@ -73,6 +73,7 @@ class RansacResult:
     inliers: np.ndarray  # [K] bool, over the input matches
     success: bool  # at least min_inliers inliers
     num_inliers: int
+    rotation: np.ndarray | None = None  # [3 x 3] the pose's rotation, as the fit made it
 
 
 def _points(x: np.ndarray) -> np.ndarray:
@@ -134,13 +135,10 @@ class PointNoise:
     @classmethod
     def of(cls, points: np.ndarray, conf: dict[str, Any] | None = None) -> PointNoise:
         c = {**default_conf, **(conf or {})}
-        points = np.asarray(points, np.float64).reshape(-1, 3)
-        r = np.maximum(row_norms(points), 1e-6)
-        var_across = (np.radians(c["bearing_sigma_deg"]) * r) ** 2
-        var_along = (c["depth_rel_sigma"] * r) ** 2
-        return cls(
-            var_across + c["noise_floor_m"] ** 2, var_along - var_across, points / r[:, None]
-        )
+        bearing = math.radians(c["bearing_sigma_deg"])
+        return cls(*kernels.point_noise(
+            _points(points), bearing, float(c["depth_rel_sigma"]), float(c["noise_floor_m"])
+        ))  # fmt: skip
 
     def take(self, index: np.ndarray) -> PointNoise:
         """The noise of the points `index` selects: what `of` gives for those points."""
@@ -281,26 +279,26 @@ def ransac_poses(
     # C(pool, 2) hypotheses. Every match still votes on every hypothesis.
     shuffle = _seeded_permutation(k, c["seed"])  # breaks ties between equal scores
     pool = np.lexsort((shuffle, -w))[: c["hypothesis_pool"]]
-    sets = pool[_minimal_sets(len(pool), size, c["max_hypotheses"], c["seed"])]
     # A rigid motion preserves distances: drop minimal sets whose lengths disagree beyond the
     # noise, whose points coincide (no direction to fit yaw from), or that use one node twice.
-    spread = np.sqrt(noise_src.trace() + noise_dst.trace())
     node_dst, node_src = (np.arange(k), np.arange(k)) if nodes is None else nodes
-    ok = kernels.consistent_sets(
-        sets, src, dst, spread, math.sqrt(c["inlier_chi2"]),
+    noise_arrays = noise_src.arrays(), noise_dst.arrays()
+    sets = kernels.consistent_sets(
+        pool, _minimal_sets(len(pool), size, c["max_hypotheses"], c["seed"]), src, dst,
+        *noise_arrays, math.sqrt(c["inlier_chi2"]),
         np.ascontiguousarray(node_dst, np.int64), np.ascontiguousarray(node_src, np.int64),
     )  # fmt: skip
-    if not ok.any():
+    if not len(sets):
         return []
     rotations, translations, inliers = kernels.ransac(
-        src, dst, w, np.ascontiguousarray(sets[ok]), noise_src.arrays(), noise_dst.arrays(),
-        float(c["inlier_chi2"]), int(c["refine_iters"]), int(count), size == 2,
+        src, dst, w, sets, *noise_arrays, float(c["inlier_chi2"]), int(c["refine_iters"]),
+        int(count), size == 2,
     )  # fmt: skip
     found = []
     for r, t, model_inliers in zip(rotations, translations, inliers):
         n_in = int(np.count_nonzero(model_inliers))
         pose = np.concatenate([t, matrix_to_quaternion(r)])
-        found.append(RansacResult(pose, model_inliers, n_in >= c["min_inliers"], n_in))
+        found.append(RansacResult(pose, model_inliers, n_in >= c["min_inliers"], n_in, r))
     return found
 
 

@@ -23,18 +23,66 @@ jit = numba.njit(cache=True, nogil=True)
 
 
 @jit
-def woodbury(dd, x1, x2, c, alpha, beta_dst, beta_src):
+def point_noise(points, bearing_sigma, depth_rel_sigma, floor):
+    """nope.geometry.PointNoise of points [K x 3]: alpha [K] (variance across the viewing
+    ray, plus the floor), beta [K] (what the variance along it adds) and the unit rays
+    [K x 3], for a bearing error in radians and a range error as a share of the range."""
+    alpha, beta, ray = np.empty(len(points)), np.empty(len(points)), np.empty_like(points)
+    for k in range(len(points)):
+        x, y, z = points[k, 0], points[k, 1], points[k, 2]
+        r = max(math.sqrt(x * x + y * y + z * z), 1e-6)
+        across, along = (bearing_sigma * r) ** 2, (depth_rel_sigma * r) ** 2
+        alpha[k], beta[k] = across + floor**2, along - across
+        ray[k, 0], ray[k, 1], ray[k, 2] = x / r, y / r, z / r
+    return alpha, beta, ray
+
+
+@jit
+def candidates(probs, per_node, min_score):
+    """Each ego node's (row's) `per_node` likeliest mate nodes (ties: the lower index) with
+    a probability of at least min_score: (ego nodes, mate nodes), row by row."""
+    rows, cols = np.empty(probs.size, np.int64), np.empty(probs.size, np.int64)
+    best = np.empty(min(per_node, probs.shape[1]), np.int64)  # a row's likeliest, in order
+    found = 0
+    for i in range(len(probs)):
+        kept = 0
+        for j in range(probs.shape[1]):  # insertion into `best`; equal ones stay behind
+            slot = kept
+            while slot > 0 and probs[i, j] > probs[i, best[slot - 1]]:
+                slot -= 1
+            if slot < len(best):
+                kept = min(kept + 1, len(best))
+                best[slot + 1 : kept] = best[slot : kept - 1].copy()
+                best[slot] = j
+        for j in best[:kept]:
+            if probs[i, j] >= min_score:
+                rows[found], cols[found] = i, j
+                found += 1
+    return rows[:found], cols[:found]
+
+
+@jit
+def noise_terms(alpha, beta_dst, beta_src):
+    """What `woodbury` needs of a match's noise alone: (beta_dst (alpha + beta_src),
+    beta_src (alpha + beta_dst), beta_dst beta_src, (alpha + beta_dst) (alpha + beta_src),
+    alpha). The RANSAC computes them once per match instead of once per hypothesis."""
+    both = beta_dst * beta_src
+    a_dst, a_src = alpha + beta_dst, alpha + beta_src
+    return beta_dst * a_src, beta_src * a_dst, both, a_dst * a_src, alpha
+
+
+@jit
+def woodbury(dd, x1, x2, c, terms):
     """d^T S^-1 d for S = alpha I + beta_dst p p^T + beta_src v v^T (unit p, v), from
-    dd = |d|^2, x1 = p.d, x2 = v.d and c = p.v.
+    dd = |d|^2, x1 = p.d, x2 = v.d, c = p.v and the `noise_terms` of alpha and the betas.
 
     Woodbury on the rank-2 update: (dd - q) / alpha, with q = x^T M^-1 x for x = (x1, x2)
     and M = alpha diag(1 / beta) + [[1, c], [c, 1]], written without dividing by beta.
     """
-    both = beta_dst * beta_src
-    a_dst, a_src = alpha + beta_dst, alpha + beta_src
-    q = (x1 * x1) * (beta_dst * a_src) + (x2 * x2) * (beta_src * a_dst)
+    w_dst, w_src, both, det, alpha = terms
+    q = (x1 * x1) * w_dst + (x2 * x2) * w_src
     q -= 2.0 * (x1 * x2) * (c * both)
-    q /= a_dst * a_src - (c * c) * both
+    q /= det - (c * c) * both
     return max(dd - q, 0.0) / alpha  # dd - q can round a hair below 0
 
 
@@ -49,10 +97,10 @@ def turn(r, t, src, ray_src, moved, rays):
 
 
 @jit
-def residual(moved, rays, j, dst, ray_dst, i, alpha, beta_dst, beta_src):
+def residual(moved, rays, j, dst, ray_dst, i, terms):
     """Squared Mahalanobis distance between the moved mate point j (`turn`) and the ego
     point i: d = r s + t - e has covariance alpha I + beta_dst p p^T + beta_src v v^T, with
-    p the ego's ray and v = r u the mate's, turned."""
+    p the ego's ray and v = r u the mate's, turned; `terms`: their `noise_terms`."""
     dx, dy, dz = moved[j, 0] - dst[i, 0], moved[j, 1] - dst[i, 1], moved[j, 2] - dst[i, 2]
     vx, vy, vz = rays[j, 0], rays[j, 1], rays[j, 2]
     px, py, pz = ray_dst[i, 0], ray_dst[i, 1], ray_dst[i, 2]
@@ -60,7 +108,16 @@ def residual(moved, rays, j, dst, ray_dst, i, alpha, beta_dst, beta_src):
     x1 = px * dx + py * dy + pz * dz
     x2 = vx * dx + vy * dy + vz * dz
     c = px * vx + py * vy + pz * vz
-    return woodbury(dd, x1, x2, c, alpha, beta_dst, beta_src)
+    return woodbury(dd, x1, x2, c, terms)
+
+
+@jit
+def match_terms(alpha, beta_dst, beta_src):
+    """`noise_terms` of every match: [K x 5]."""
+    terms = np.empty((len(alpha), 5))
+    for k in range(len(alpha)):
+        terms[k] = noise_terms(alpha[k], beta_dst[k], beta_src[k])
+    return terms
 
 
 @jit
@@ -69,12 +126,12 @@ def mahalanobis_models(r, t, src, dst, ray_src, ray_dst, alpha, beta_dst, beta_s
     both sides' alphas summed."""
     out = np.empty((len(r), len(src)))
     moved, rays = np.empty_like(src), np.empty_like(src)
+    terms = match_terms(alpha, beta_dst, beta_src)
     for h in range(len(r)):
         turn(r[h], t[h], src, ray_src, moved, rays)
         for k in range(len(src)):
-            out[h, k] = residual(
-                moved, rays, k, dst, ray_dst, k, alpha[k], beta_dst[k], beta_src[k]
-            )
+            m = terms[k]
+            out[h, k] = residual(moved, rays, k, dst, ray_dst, k, (m[0], m[1], m[2], m[3], m[4]))
     return out
 
 
@@ -87,68 +144,116 @@ def mahalanobis_pairwise(r, t, src, dst, ray_src, ray_dst, a_src, a_dst, b_src, 
         turn(r[h], t[h], src, ray_src, moved, rays)
         for i in range(len(dst)):
             for j in range(len(src)):
-                out[h, i, j] = residual(
-                    moved, rays, j, dst, ray_dst, i, a_src[j] + a_dst[i], b_dst[i], b_src[j]
-                )
+                terms = noise_terms(a_src[j] + a_dst[i], b_dst[i], b_src[j])
+                out[h, i, j] = residual(moved, rays, j, dst, ray_dst, i, terms)
     return out
 
 
 @jit
-def centre(src, dst, w, index):
-    """Scale of the weights w[index] (1 / their sum, or 0 when they sum to 0: then each
-    weighs 1 / len(index)) and the weighted centroids of src[index] and dst[index]."""
+def covisible(r, t, ego, mate, half_angle, reach):
+    """Objects each camera should see of the other's under models r [H x 3 x 3], t [H x 3]
+    (pose of the mate in the ego frame): the smaller of the mate's objects that land in the
+    ego's field of view and range and the ego's that land in the mate's. -> [H] counts."""
+    counts = np.empty(len(r), np.int64)
+    for h in range(len(r)):
+        seen_by_ego = seen_by_mate = 0
+        for k in range(len(mate)):  # r m + t, in the ego's frame
+            x = r[h, 0, 0] * mate[k, 0] + r[h, 0, 1] * mate[k, 1] + r[h, 0, 2] * mate[k, 2]
+            y = r[h, 1, 0] * mate[k, 0] + r[h, 1, 1] * mate[k, 1] + r[h, 1, 2] * mate[k, 2]
+            seen_by_ego += in_view(x + t[h, 0], y + t[h, 1], half_angle, reach)
+        for k in range(len(ego)):  # r^T (e - t), in the mate's frame
+            dx, dy, dz = ego[k, 0] - t[h, 0], ego[k, 1] - t[h, 1], ego[k, 2] - t[h, 2]
+            x = r[h, 0, 0] * dx + r[h, 1, 0] * dy + r[h, 2, 0] * dz
+            y = r[h, 0, 1] * dx + r[h, 1, 1] * dy + r[h, 2, 1] * dz
+            seen_by_mate += in_view(x, y, half_angle, reach)
+        counts[h] = min(seen_by_ego, seen_by_mate)
+    return counts
+
+
+@jit
+def assignment_costs(r, t, ego, mate, probs, noise_ego, noise_mate, chi2, min_score):
+    """Under each model r [H x 3 x 3], t [H x 3]: which (ego i, mate j) pairs may match
+    (inliers of the model with a probability of at least min_score), their squared
+    Mahalanobis distances / chi2 and the Hungarian costs (that minus the probability; 1e6
+    where they may not match), each [H x N x M]."""
+    (a_e, b_e, ray_e), (a_m, b_m, ray_m) = noise_ego, noise_mate
+    scaled = mahalanobis_pairwise(r, t, mate, ego, ray_m, ray_e, a_m, a_e, b_m, b_e)
+    admissible = np.empty(scaled.shape, np.bool_)
+    costs = np.empty(scaled.shape)
+    for h in range(len(r)):
+        for i in range(len(ego)):
+            for j in range(len(mate)):
+                ok = scaled[h, i, j] < chi2 and probs[i, j] >= min_score
+                scaled[h, i, j] /= chi2
+                admissible[h, i, j] = ok
+                costs[h, i, j] = scaled[h, i, j] - probs[i, j] if ok else 1e6
+    return admissible, scaled, costs
+
+
+@jit
+def in_view(x, y, half_angle, reach):
+    """Whether a point at (x, y) of a camera's vehicle frame (x forward) lies within its
+    horizontal half field of view (radians) and range (metres)."""
+    return abs(math.atan2(y, x)) < half_angle and math.hypot(x, y) < reach
+
+
+@jit
+def centroids(src, dst, w, index):
+    """Weighted centroids (3-tuples) of src[index] and dst[index], weights w[index] clipped
+    at 0 and normalized (uniform when they sum to 0), and the weights' sum."""
     total = 0.0
     for k in index:
         total += max(w[k], 0.0)
-    scale = 1.0 / total if total > 0 else 0.0
-    mu_s, mu_d = np.zeros(3), np.zeros(3)
+    s0 = s1 = s2 = d0 = d1 = d2 = 0.0
     for k in index:
-        share = max(w[k], 0.0) * scale if total > 0 else 1.0 / len(index)
-        for i in range(3):
-            mu_s[i] += share * src[k, i]
-            mu_d[i] += share * dst[k, i]
-    return scale, total > 0, mu_s, mu_d
+        share = max(w[k], 0.0) / total if total > 0 else 1.0 / len(index)
+        s0, s1, s2 = s0 + share * src[k, 0], s1 + share * src[k, 1], s2 + share * src[k, 2]
+        d0, d1, d2 = d0 + share * dst[k, 0], d1 + share * dst[k, 1], d2 + share * dst[k, 2]
+    return (s0, s1, s2), (d0, d1, d2), total
 
 
 @jit
-def yaw_rotation(yaw):
+def set_yaw_model(yaw, mu_s, mu_d, r, t):
+    """r = Rz(yaw) and t = mu_d - r mu_s, into r [3 x 3] and t [3]."""
     c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    r[:] = 0.0
+    r[0, 0], r[0, 1], r[1, 0], r[1, 1], r[2, 2] = c, -s, s, c, 1.0
+    t[0] = mu_d[0] - (c * mu_s[0] - s * mu_s[1])
+    t[1] = mu_d[1] - (s * mu_s[0] + c * mu_s[1])
+    t[2] = mu_d[2] - mu_s[2]
 
 
 @jit
-def translation(r, mu_s, mu_d):
-    """t = mu_d - r mu_s (written out: numba's @ calls BLAS, which costs more here)."""
-    t = np.empty(3)
-    for i in range(3):
-        t[i] = mu_d[i] - (r[i, 0] * mu_s[0] + r[i, 1] * mu_s[1] + r[i, 2] * mu_s[2])
-    return t
-
-
-@jit
-def fit_yaw(src, dst, w, index):
-    """Weighted fit dst ~ Rz(yaw) src + t of the matches `index`: yaw = atan2(sum w a x b,
-    sum w a . b) on the centred ground-plane coordinates. -> (r, t)."""
-    scale, weighted, mu_s, mu_d = centre(src, dst, w, index)
+def fit_yaw_into(src, dst, w, index, r, t):
+    """Weighted fit dst ~ Rz(yaw) src + t of the matches `index`, into r and t: yaw =
+    atan2(sum w a x b, sum w a . b) on the centred ground-plane coordinates."""
+    mu_s, mu_d, total = centroids(src, dst, w, index)
     cos = sin = 0.0
     for k in index:
-        share = max(w[k], 0.0) * scale if weighted else 1.0 / len(index)
+        share = max(w[k], 0.0) / total if total > 0 else 1.0 / len(index)
         ax, ay = src[k, 0] - mu_s[0], src[k, 1] - mu_s[1]
         bx, by = dst[k, 0] - mu_d[0], dst[k, 1] - mu_d[1]
         cos += share * (ax * bx + ay * by)
         sin += share * (ax * by - ay * bx)
-    r = yaw_rotation(math.atan2(sin, cos))
-    return r, translation(r, mu_s, mu_d)
+    set_yaw_model(math.atan2(sin, cos), mu_s, mu_d, r, t)
+
+
+@jit
+def fit_yaw(src, dst, w, index):
+    """`fit_yaw_into`, returning new (r, t)."""
+    r, t = np.empty((3, 3)), np.empty(3)
+    fit_yaw_into(src, dst, w, index, r, t)
+    return r, t
 
 
 @jit
 def fit_rigid(src, dst, w, index):
     """Weighted Kabsch dst ~ r src + t (det r = +1) of the matches `index` -> (r, t,
     singular values [3] of the weighted cross-covariance)."""
-    scale, weighted, mu_s, mu_d = centre(src, dst, w, index)
+    mu_s, mu_d, total = centroids(src, dst, w, index)
     cov = np.zeros((3, 3))
     for k in index:
-        share = max(w[k], 0.0) * scale if weighted else 1.0 / len(index)
+        share = max(w[k], 0.0) / total if total > 0 else 1.0 / len(index)
         for i in range(3):
             for j in range(3):
                 cov[i, j] += share * (dst[k, i] - mu_d[i]) * (src[k, j] - mu_s[j])
@@ -156,7 +261,10 @@ def fit_rigid(src, dst, w, index):
     # Reflection fix: flip the weakest axis when u vt is a reflection (det -1).
     u[:, 2] *= np.sign(np.linalg.det(u) * np.linalg.det(vt))
     r = u @ vt
-    return r, translation(r, mu_s, mu_d), sv
+    t = np.empty(3)
+    for i in range(3):
+        t[i] = mu_d[i] - (r[i, 0] * mu_s[0] + r[i, 1] * mu_s[1] + r[i, 2] * mu_s[2])
+    return r, t, sv
 
 
 @jit
@@ -272,7 +380,9 @@ def refit_planar(w, r, t, src, dst, ray_src, beta_src, fixed, max_refreshes=2):
     for k in range(len(w)):
         num += w[k] * (dst[k, 2] - src[k, 2])
         den += w[k]
-    return yaw_rotation(yaw), np.array([tx, ty, num / den])
+    r, t = np.empty((3, 3)), np.empty(3)
+    set_yaw_model(yaw, (0.0, 0.0, 0.0), (tx, ty, num / den), r, t)  # r 0 + t = t
+    return r, t
 
 
 @jit
@@ -295,29 +405,37 @@ def distance(points, i, j):
 
 
 @jit
-def consistent_sets(sets, src, dst, spread, bound, node_dst, node_src):
-    """Which minimal sets [H x size] a rigid motion could explain: every two of their
-    points equally far apart in both frames up to the noise, not coincident (no direction
-    to fit yaw from) and from distinct nodes on both sides."""
-    ok = np.ones(len(sets), np.bool_)
-    for h in range(len(sets)):
-        for a in range(sets.shape[1]):
-            for b in range(a + 1, sets.shape[1]):
-                i, j = sets[h, a], sets[h, b]
+def consistent_sets(pool, minimal, src, dst, noise_src, noise_dst, bound, node_dst, node_src):
+    """The minimal sets pool[minimal] [H x size] a rigid motion could explain: every two of
+    their points equally far apart in both frames up to `bound` noise deviations, not
+    coincident (no direction to fit yaw from) and from distinct nodes on both sides."""
+    (alpha_s, beta_s, _), (alpha_d, beta_d, _) = noise_src, noise_dst
+    sets = np.empty(minimal.shape, np.int64)
+    kept = 0
+    for h in range(len(minimal)):
+        ok = True
+        for a in range(minimal.shape[1]):
+            for b in range(a + 1, minimal.shape[1]):
+                i, j = pool[minimal[h, a]], pool[minimal[h, b]]
                 len_s, len_d = distance(src, i, j), distance(dst, i, j)
-                if (
-                    abs(len_s - len_d) >= bound * math.hypot(spread[i], spread[j])
-                    or min(len_s, len_d) <= 1e-3
-                    or node_dst[i] == node_dst[j]
-                    or node_src[i] == node_src[j]
-                ):
-                    ok[h] = False
-    return ok
+                spread_i = math.sqrt(3.0 * alpha_s[i] + beta_s[i] + 3.0 * alpha_d[i] + beta_d[i])
+                spread_j = math.sqrt(3.0 * alpha_s[j] + beta_s[j] + 3.0 * alpha_d[j] + beta_d[j])
+                ok = ok and (
+                    abs(len_s - len_d) < bound * math.hypot(spread_i, spread_j)
+                    and min(len_s, len_d) > 1e-3
+                    and node_dst[i] != node_dst[j]
+                    and node_src[i] != node_src[j]
+                )
+        if ok:
+            for a in range(minimal.shape[1]):
+                sets[kept, a] = pool[minimal[h, a]]
+            kept += 1
+    return sets[:kept]
 
 
 @jit
 def ransac(src, dst, w, sets, noise_src, noise_dst, chi2, refine_iters, count, planar):
-    """MSAC over the minimal sets [H x size] (already checked by `consistent_sets`), then
+    """MSAC over the minimal sets [H x size] (from `consistent_sets`), then
     the `count` best distinct refined models, as nope.geometry.ransac_poses describes.
 
     noise_*: (alpha [K], beta [K], ray [K x 3]). planar: yaw fits and the planar refit,
@@ -329,7 +447,7 @@ def ransac(src, dst, w, sets, noise_src, noise_dst, chi2, refine_iters, count, p
     r_all, t_all = np.empty((h_all, 3, 3)), np.empty((h_all, 3))
     for h in range(h_all):
         if planar:
-            r_all[h], t_all[h] = fit_yaw(src, dst, w, sets[h])
+            fit_yaw_into(src, dst, w, sets[h], r_all[h], t_all[h])
         else:
             r_all[h], t_all[h], _ = fit_rigid(src, dst, w, sets[h])
     d2_all = mahalanobis_models(r_all, t_all, src, dst, ray_s, ray_d, alpha, beta_d, beta_s)

@@ -838,10 +838,11 @@ class NOPE(nn.Module):
         matches, scores, overlap, estimates = [], [], [], []
         for k in range(len(probs)):
             rows, cols = np.flatnonzero(ego_mask[k]), np.flatnonzero(mate_mask[k])
-            found = geomatch.geometric_matches(
-                ego_p[k, rows], mate_p[k, cols], probs[k][np.ix_(rows, cols)],
-                self.conf.geomatch, ransac_conf,
-            )  # fmt: skip
+            if len(rows) == probs.shape[1] and len(cols) == probs.shape[2]:  # no padding
+                pair = ego_p[k], mate_p[k], probs[k]
+            else:
+                pair = ego_p[k, rows], mate_p[k, cols], probs[k][np.ix_(rows, cols)]
+            found = geomatch.geometric_matches(*pair, self.conf.geomatch, ransac_conf)
             matches.append(np.stack([rows[found.matches[:, 0]], cols[found.matches[:, 1]]], 1))
             scores.append(found.scores)
             overlap.append(found.overlap)
