@@ -34,6 +34,9 @@ gives a median 0.70 m / 0.62 deg, against 1.67 m / 2.15 deg for the isotropic th
 reweighted 6-DoF weighted Kabsch (weights: match score x a Cauchy factor on the Mahalanobis
 distance), falling back to the yaw solver when the inliers are (nearly) collinear, where
 roll about their line is unobservable.
+
+Code. This module holds the settings, the public functions and what runs once per call;
+the loops over hypotheses and matches are compiled (nope.geometry_kernels, numba).
 """
 
 from __future__ import annotations
