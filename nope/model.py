@@ -300,11 +300,14 @@ class GraphConsensus(nn.Module):
         indicators = torch.randn(steps, max_nodes, rnd_dim, generator=generator)
         self.register_buffer("eval_indicators", indicators, persistent=False)
 
-    def indicators(self, step: int, b: int, n: int, like: Tensor) -> Tensor:
-        """Random node colours J [B x N x r]: fresh when training, a fixed buffer in eval."""
-        if self.training:
-            return torch.randn(b, n, self.rnd_dim, dtype=like.dtype, device=like.device)
-        return self.eval_indicators[step, :n].to(like.dtype).expand(b, n, self.rnd_dim)
+    def indicators(self, b: int, n: int, like: Tensor) -> Tensor:
+        """Random node colours J [steps x B x N x r]: fresh when training, a fixed buffer in
+        eval."""
+        if self.training:  # one draw per step, as the steps would make them
+            shape, dtype, device = (b, n, self.rnd_dim), like.dtype, like.device
+            draws = [torch.randn(shape, dtype=dtype, device=device) for _ in range(self.steps)]
+            return torch.stack(draws)
+        return self.eval_indicators[:, :n].to(like.dtype).unsqueeze(1).expand(-1, b, n, -1)
 
     def forward(self, s: Tensor, graph: dict[str, Tensor]) -> Tensor:
         """s [B x L x L] logits; graph holds [2B x ...] adjacency, edge_mask, mask (ego first)."""
@@ -313,16 +316,19 @@ class GraphConsensus(nn.Module):
         b, n, _ = s.shape
         mask0, mask1 = graph["mask"].chunk(2)  # ego, mate (chunk: traceable, split(b) is not)
         pair_mask = mask0.unsqueeze(-1) & mask1.unsqueeze(-2)
+        off_pairs = ~pair_mask
         weights = self.psi_2.prepare(graph["adjacency"], graph["edge_mask"])
-        for step in range(self.steps):
+        # What no step changes, made once: every step's colours, the MLP's first weight
+        colours = self.indicators(b, n, s) * mask0.unsqueeze(-1)  # [steps x B x N x r]
+        w_in = self.mlp_in.weight.T
+        for j0 in colours.unbind(0):  # [B x N x r]
             correspondence = masked_softmax(s, pair_mask, dim=-1)  # [B x N x M]
-            j0 = self.indicators(step, b, n, s) * mask0.unsqueeze(-1)  # [B x N x r]
             j1 = correspondence.transpose(-1, -2) @ j0  # [B x M x r]
             o0, o1 = self.psi_2(torch.cat([j0, j1]), weights).chunk(2)
-            diff = self.mlp_in(o0).unsqueeze(2) - (o1 @ self.mlp_in.weight.T).unsqueeze(1)
+            diff = self.mlp_in(o0).unsqueeze(2) - (o1 @ w_in).unsqueeze(1)
             # In place: the [B x N x M x r'] tensor dominates the cost on large batches.
             delta = self.mlp_out(F.relu(diff, inplace=True)).squeeze(-1)  # [B x N x M]
-            s = s + delta.masked_fill(~pair_mask, 0.0)
+            s = s + delta.masked_fill(off_pairs, 0.0)
         return s
 
 
