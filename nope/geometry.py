@@ -156,10 +156,6 @@ class PointNoise:
         outer = self.ray[:, :, None] * self.ray[:, None, :]
         return self.alpha[:, None, None] * np.eye(3) + self.beta[:, None, None] * outer
 
-    def trace(self) -> np.ndarray:
-        """[K] total variance."""
-        return 3.0 * self.alpha + self.beta
-
 
 def point_covariance(points: np.ndarray, conf: dict[str, Any] | None = None) -> np.ndarray:
     """Covariance [K x 3 x 3] of estimated positions [K x 3] under the noise model above."""

@@ -418,6 +418,7 @@ def consistent_sets(pool, minimal, src, dst, noise_src, noise_dst, bound, node_d
             for b in range(a + 1, minimal.shape[1]):
                 i, j = pool[minimal[h, a]], pool[minimal[h, b]]
                 len_s, len_d = distance(src, i, j), distance(dst, i, j)
+                # the RMS noise of a match: its total variance is 3 alpha + beta per side
                 spread_i = math.sqrt(3.0 * alpha_s[i] + beta_s[i] + 3.0 * alpha_d[i] + beta_d[i])
                 spread_j = math.sqrt(3.0 * alpha_s[j] + beta_s[j] + 3.0 * alpha_d[j] + beta_d[j])
                 ok = ok and (

@@ -12,13 +12,6 @@ import math
 import numpy as np
 
 
-def row_norms(x: np.ndarray) -> np.ndarray:
-    """Euclidean norms along the last axis of a float array: np.linalg.norm(x, axis=-1) to
-    the bit, without its argument handling, which costs a few us a call (the geometric
-    matcher makes ~30 a pair)."""
-    return np.sqrt(np.add.reduce(x * x, axis=-1))
-
-
 def quaternion_from_yaw(yaw: float | np.ndarray) -> np.ndarray:
     """Rotation about +z by `yaw` radians: [..., 4]."""
     half = 0.5 * np.asarray(yaw, dtype=np.float64)
@@ -29,7 +22,7 @@ def quaternion_from_yaw(yaw: float | np.ndarray) -> np.ndarray:
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """[..., 4] unit quaternions (w, x, y, z) to [..., 3 x 3] rotation matrices."""
     q = np.asarray(q, dtype=np.float64)
-    q = q / row_norms(q)[..., None]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     single = q.ndim == 1  # Python floats then: ~10x faster than 0-d array arithmetic
     w, x, y, z = q.tolist() if single else np.moveaxis(q, -1, 0)
     rows = [
@@ -87,22 +80,13 @@ def relative_pose(parent_in_world: np.ndarray, child_in_world: np.ndarray) -> np
     return matrix_to_pose(t)
 
 
-def transform_points(
-    pose: np.ndarray, points: np.ndarray, rotation: np.ndarray | None = None
-) -> np.ndarray:
-    """Apply a [7] pose to points [N x 3], or [H x 7] poses each to all of them ([H x N x
-    3]); `rotation`: the poses' [... x 3 x 3] matrices, if already made."""
-    pose = np.asarray(pose, dtype=np.float64)
-    r = quaternion_to_matrix(pose[..., 3:7]) if rotation is None else rotation
-    return np.asarray(points, dtype=np.float64) @ np.swapaxes(r, -1, -2) + pose[..., None, :3]
+def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a [7] pose to points [N x 3]."""
+    r = quaternion_to_matrix(np.asarray(pose)[3:7])
+    return np.asarray(points, dtype=np.float64) @ r.T + np.asarray(pose, dtype=np.float64)[:3]
 
 
-def inverse_transform_points(
-    pose: np.ndarray, points: np.ndarray, rotation: np.ndarray | None = None
-) -> np.ndarray:
-    """Points [N x 3] of the parent frame into the frame the [7] pose places: R^T (p - t);
-    [H x N x 3] for [H x 7] poses. `rotation`: their [... x 3 x 3] matrices, if already
-    made."""
+def inverse_transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points [N x 3] of the parent frame into the frame the [7] pose places: R^T (p - t)."""
     pose = np.asarray(pose, dtype=np.float64)
-    r = quaternion_to_matrix(pose[..., 3:7]) if rotation is None else rotation
-    return (np.asarray(points, dtype=np.float64) - pose[..., None, :3]) @ r
+    return (np.asarray(points, dtype=np.float64) - pose[:3]) @ quaternion_to_matrix(pose[3:7])

@@ -302,13 +302,6 @@ def test_transform_matches_the_pose_convention():
     ego = rng.normal(size=(4, 3))
     np.testing.assert_allclose(transform_points(pose, mate_view(pose, ego)), ego, atol=1e-9)
     np.testing.assert_allclose(inverse_transform_points(pose, ego), mate_view(pose, ego), atol=1e-9)
-    # Several poses at once: each one's points exactly as it moves them alone.
-    poses = np.stack([pose, random_pose(rng), random_pose(rng, planar=True)])
-    for transform in (transform_points, inverse_transform_points):
-        moved = transform(poses, ego)
-        assert moved.shape == (3, 4, 3)
-        for h in range(3):
-            np.testing.assert_array_equal(moved[h], transform(poses[h], ego))
 
 
 def test_combine_prefers_geometry_with_three_inliers():
