@@ -198,6 +198,13 @@ def in_view(x, y, half_angle, reach):
 
 
 @jit
+def share_of(weight, total, count):
+    """A weight clipped at 0 as a share of the weights' sum (`total`, of the clipped ones);
+    1 / count when they sum to 0."""
+    return max(weight, 0.0) / total if total > 0 else 1.0 / count
+
+
+@jit
 def centroids(src, dst, w, index):
     """Weighted centroids (3-tuples) of src[index] and dst[index], weights w[index] clipped
     at 0 and normalized (uniform when they sum to 0), and the weights' sum."""
@@ -206,18 +213,25 @@ def centroids(src, dst, w, index):
         total += max(w[k], 0.0)
     s0 = s1 = s2 = d0 = d1 = d2 = 0.0
     for k in index:
-        share = max(w[k], 0.0) / total if total > 0 else 1.0 / len(index)
+        share = share_of(w[k], total, len(index))
         s0, s1, s2 = s0 + share * src[k, 0], s1 + share * src[k, 1], s2 + share * src[k, 2]
         d0, d1, d2 = d0 + share * dst[k, 0], d1 + share * dst[k, 1], d2 + share * dst[k, 2]
     return (s0, s1, s2), (d0, d1, d2), total
 
 
 @jit
-def set_yaw_model(yaw, mu_s, mu_d, r, t):
-    """r = Rz(yaw) and t = mu_d - r mu_s, into r [3 x 3] and t [3]."""
+def set_yaw_rotation(yaw, r):
+    """r = Rz(yaw), into r [3 x 3]."""
     c, s = math.cos(yaw), math.sin(yaw)
     r[:] = 0.0
     r[0, 0], r[0, 1], r[1, 0], r[1, 1], r[2, 2] = c, -s, s, c, 1.0
+
+
+@jit
+def set_yaw_model(yaw, mu_s, mu_d, r, t):
+    """r = Rz(yaw) and t = mu_d - r mu_s, into r [3 x 3] and t [3]."""
+    set_yaw_rotation(yaw, r)
+    c, s = r[0, 0], r[1, 0]
     t[0] = mu_d[0] - (c * mu_s[0] - s * mu_s[1])
     t[1] = mu_d[1] - (s * mu_s[0] + c * mu_s[1])
     t[2] = mu_d[2] - mu_s[2]
@@ -230,7 +244,7 @@ def fit_yaw_into(src, dst, w, index, r, t):
     mu_s, mu_d, total = centroids(src, dst, w, index)
     cos = sin = 0.0
     for k in index:
-        share = max(w[k], 0.0) / total if total > 0 else 1.0 / len(index)
+        share = share_of(w[k], total, len(index))
         ax, ay = src[k, 0] - mu_s[0], src[k, 1] - mu_s[1]
         bx, by = dst[k, 0] - mu_d[0], dst[k, 1] - mu_d[1]
         cos += share * (ax * bx + ay * by)
@@ -253,7 +267,7 @@ def fit_rigid(src, dst, w, index):
     mu_s, mu_d, total = centroids(src, dst, w, index)
     cov = np.zeros((3, 3))
     for k in index:
-        share = max(w[k], 0.0) / total if total > 0 else 1.0 / len(index)
+        share = share_of(w[k], total, len(index))
         for i in range(3):
             for j in range(3):
                 cov[i, j] += share * (dst[k, i] - mu_d[i]) * (src[k, j] - mu_s[j])
@@ -381,7 +395,8 @@ def refit_planar(w, r, t, src, dst, ray_src, beta_src, fixed, max_refreshes=2):
         num += w[k] * (dst[k, 2] - src[k, 2])
         den += w[k]
     r, t = np.empty((3, 3)), np.empty(3)
-    set_yaw_model(yaw, (0.0, 0.0, 0.0), (tx, ty, num / den), r, t)  # r 0 + t = t
+    set_yaw_rotation(yaw, r)
+    t[0], t[1], t[2] = tx, ty, num / den
     return r, t
 
 
