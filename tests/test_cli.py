@@ -3,6 +3,8 @@ import json
 import cv2
 from helpers import v2x
 
+from v2x.figures import FIGURE_WIDTH_PX
+
 
 def test_help_lists_the_commands():
     result = v2x("--help")
@@ -25,7 +27,7 @@ def test_dataset_stats_and_show(tmp_path):
     shown = v2x("show", out, "--split", "train", "--pair", 1, "--out", png)
     assert shown.returncode == 0, shown.stderr
     image = cv2.imread(str(png))
-    assert image.shape[1] == 2 * 1280 and image.shape[0] > 720
+    assert image.shape[1] == FIGURE_WIDTH_PX and image.shape[0] > 720
     missing_pair = v2x("show", out, "--pair", 10_000, "--out", png)
     assert missing_pair.returncode == 2 and "out of range" in missing_pair.stderr
 

@@ -1,20 +1,66 @@
-"""Figures of a dataset pair: both camera views with correspondence lines, and a bird's-eye
-view of the ego, the teammate's true pose and (when given) its estimate."""
+"""Figures of a dataset pair: both camera views with the correspondences drawn between them,
+a bird's-eye view of the ego, the teammate's true pose and (when given) its estimate, a
+legend, and the result written above.
+
+Every colour means one thing (PALETTE): the match lines are coloured by what they are
+(true correspondence; a model's correct, wrong or missed match), the vehicles by who they
+are (ego, teammate at its true pose, teammate at the estimated pose). The figure is drawn
+with matplotlib (Agg, no display) into a fixed-size canvas of FIGURE_WIDTH_PX pixels.
+"""
 
 from __future__ import annotations
 
+import textwrap
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
+from matplotlib import patheffects
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_hex
+from matplotlib.figure import Figure
+from matplotlib.legend import Legend
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Polygon
 
-from nope.dataset import Dataset, DatasetError
-from nope.pose import quaternion_to_matrix
+from nope import geometry
+from nope.dataset import Dataset, DatasetError, PairRecord
+from nope.pose import inverse_transform_points, quaternion_to_matrix, transform_points
 from v2x.world import DatasetConfig, World
 from v2x.world.render import render_view
 from v2x.world.sensor import Camera
 
-GREEN, RED, GREY = (40, 180, 40), (40, 40, 220), (120, 120, 120)
+SUPPORTED_EXTENSIONS = (".png", ".jpg", ".jpeg")  # what write_png (cv2.imwrite) writes
+
+# One meaning per colour (Okabe-Ito, readable with the common colour-vision deficiencies).
+PALETTE = {
+    "true correspondence": "#CC79A7",  # reddish purple
+    "correct match": "#009E73",  # bluish green
+    "wrong match": "#D55E00",  # vermillion
+    "missed match": "#F0E442",  # yellow, dashed
+    "ego": "#0072B2",  # blue
+    "teammate": "#000000",  # black: the teammate at its true pose
+    "estimate": "#E69F00",  # orange: the teammate where the model puts it
+    "building": "#D9D9D9",  # light grey
+}
+
+LINE_EDGE = "#202020"  # a thin dark edge keeps every line visible on sky, road and white
+
+FIGURE_WIDTH_PX = 1800
+DPI = 100
+MARGIN_PX = 20
+HEADER_PX = 96  # two lines of result text
+TITLE_PX = 34  # above each panel
+VIEW_GAP_PX = 40  # between the ego and teammate views
+BEV_HEIGHT_PX = 460
+BEV_LEFT_PX = 80  # room for the y tick labels and axis label
+BEV_BOTTOM_PX = 64  # room for the x tick labels and axis label
+LEGEND_WIDTH_PX = 500
+MIN_BEV_SPAN_M = 40.0  # the bird's-eye view never zooms in further than this
+VEHICLE_MIN_PX = 24.0  # a vehicle glyph is at least this long on screen
 
 
 def rebuild_world(dataset: Dataset, shard_index: int, step: int) -> World:
@@ -31,112 +77,627 @@ def rebuild_world(dataset: Dataset, shard_index: int, step: int) -> World:
     return world
 
 
-def pair_figure(
-    dataset: Dataset, k: int, matches: np.ndarray | None = None, estimate: np.ndarray | None = None
-) -> np.ndarray:
-    """A BGR image: ego view | teammate view on top, bird's-eye view below.
+# --- what the figure says -------------------------------------------------------------------
 
-    matches [K x 2] (ego node, mate node) are drawn green when true and red when wrong;
-    without them the true correspondences are drawn. estimate [7] is a teammate pose."""
+
+@dataclass(frozen=True)
+class MatchSets:
+    """The lines between the views, by kind: [K x 2] (ego node, mate node) each."""
+
+    true: np.ndarray  # every true correspondence
+    correct: np.ndarray  # claimed and true
+    wrong: np.ndarray  # claimed, not true
+    missed: np.ndarray  # true, not claimed
+
+    @classmethod
+    def of(cls, truth: np.ndarray, claimed: np.ndarray | None) -> MatchSets:
+        truth = np.asarray(truth, dtype=np.int64).reshape(-1, 2)
+        if claimed is None:
+            empty = np.zeros((0, 2), dtype=np.int64)
+            return cls(truth, empty, empty, empty)
+        claimed = np.asarray(claimed, dtype=np.int64).reshape(-1, 2)
+        true_set = {tuple(m) for m in truth.tolist()}
+        claimed_set = {tuple(m) for m in claimed.tolist()}
+        is_true = np.array([tuple(m) in true_set for m in claimed.tolist()], dtype=bool)
+        was_claimed = np.array([tuple(m) in claimed_set for m in truth.tolist()], dtype=bool)
+        return cls(
+            truth,
+            claimed[is_true].reshape(-1, 2),
+            claimed[~is_true].reshape(-1, 2),
+            truth[~was_claimed].reshape(-1, 2),
+        )
+
+
+def yes_no(value: bool) -> str:
+    return "yes" if value else "no"
+
+
+def truth_summary(pair: PairRecord) -> str:
+    """Where the teammate really is and what the two vehicles see, in one line."""
+    ahead, left = (float(v) for v in pair.relative_pose[:2])
+    heading = float(np.degrees(yaw_of(pair.relative_pose)))
+    if abs(heading) < 0.5:
+        facing = "facing the ego's way"
+    else:
+        facing = f"turned {abs(heading):.0f}° {'left' if heading > 0 else 'right'} of the ego"
+    return (
+        f"teammate {abs(ahead):.1f} m {'ahead' if ahead >= 0 else 'behind'}, "
+        f"{abs(left):.1f} m to the {'left' if left >= 0 else 'right'}, {facing}; "
+        f"{len(pair.ego.positions)} ego detections, {len(pair.mate.positions)} teammate detections"
+    )
+
+
+def result_lines(
+    pair: PairRecord,
+    claimed: np.ndarray | None,
+    estimate: np.ndarray | None,
+    model_overlap: bool | None = None,
+) -> tuple[str, str]:
+    """The two header lines: the model's result (or the truth, without a model).
+
+    model_overlap is the model's overlap decision; None infers it from `estimate` (the
+    CLI passes a pose exactly when the model declares overlap)."""
+    sets = MatchSets.of(pair.correspondences(), claimed)
+    if claimed is None:
+        first = (
+            f"ground truth: overlap {yes_no(pair.overlap)}, {len(sets.true)} true correspondences"
+        )
+        return first, truth_summary(pair)
+    claimed_count = len(sets.correct) + len(sets.wrong)
+    first = (
+        f"NOPE model: {claimed_count} matches, {len(sets.correct)} correct of "
+        f"{claimed_count} claimed ({len(sets.true)} true)"
+    )
+    decided = estimate is not None if model_overlap is None else bool(model_overlap)
+    verdict = "right" if decided == pair.overlap else "wrong"
+    second = f"overlap: model says {yes_no(decided)}, truth {yes_no(pair.overlap)} ({verdict})"
+    if estimate is not None:
+        position_error = float(geometry.translation_error(estimate, pair.relative_pose))
+        rotation_error = float(geometry.rotation_error_deg(estimate, pair.relative_pose))
+        second += f";  pose error: position {position_error:.2f} m, rotation {rotation_error:.1f}°"
+    else:
+        second += ";  no pose estimated"
+    return first, second
+
+
+def yaw_of(pose: np.ndarray) -> float:
+    """Heading (radians) of a [7] pose's x axis in the ground plane."""
+    forward = quaternion_to_matrix(np.asarray(pose)[3:7])[:2, 0]
+    return float(np.arctan2(forward[1], forward[0]))
+
+
+# --- layout ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Pixel rectangles (left, top, width, height from the figure's top-left corner)."""
+
+    width: int
+    height: int
+    ego_view: tuple[float, float, float, float]
+    mate_view: tuple[float, float, float, float]
+    birds_eye: tuple[float, float, float, float]
+    legend: tuple[float, float, float, float]
+
+    @classmethod
+    def for_camera(cls, camera: Camera) -> Layout:
+        view_width = (FIGURE_WIDTH_PX - 2 * MARGIN_PX - VIEW_GAP_PX) / 2
+        view_height = view_width * camera.height / camera.width
+        view_top = HEADER_PX + TITLE_PX
+        bev_top = view_top + view_height + TITLE_PX + 24
+        bev_width = FIGURE_WIDTH_PX - BEV_LEFT_PX - LEGEND_WIDTH_PX - 2 * MARGIN_PX
+        height = int(round(bev_top + BEV_HEIGHT_PX + BEV_BOTTOM_PX))
+        return cls(
+            FIGURE_WIDTH_PX,
+            height,
+            (MARGIN_PX, view_top, view_width, view_height),
+            (MARGIN_PX + view_width + VIEW_GAP_PX, view_top, view_width, view_height),
+            (BEV_LEFT_PX, bev_top, bev_width, BEV_HEIGHT_PX),
+            (
+                FIGURE_WIDTH_PX - MARGIN_PX - LEGEND_WIDTH_PX,
+                bev_top,
+                LEGEND_WIDTH_PX,
+                BEV_HEIGHT_PX + BEV_BOTTOM_PX - MARGIN_PX,
+            ),
+        )
+
+    def axes(self, figure: Figure, rect: tuple[float, float, float, float]) -> Axes:
+        left, top, width, height = rect
+        return figure.add_axes(
+            (
+                left / self.width,
+                1 - (top + height) / self.height,
+                width / self.width,
+                height / self.height,
+            )
+        )
+
+
+# --- the figure -----------------------------------------------------------------------------
+
+
+@dataclass
+class PairFigure:
+    """A drawn pair figure and its parts (tests and callers read positions from these)."""
+
+    figure: Figure
+    ego_view: Axes
+    mate_view: Axes
+    birds_eye: Axes
+    legend: Legend
+    lines: dict[str, list[Line2D]]  # match lines by PALETTE key
+    header: tuple[str, str]
+
+    def render(self) -> np.ndarray:
+        """The figure as a [H x W x 3] uint8 BGR image."""
+        canvas = FigureCanvasAgg(self.figure)
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+        return np.ascontiguousarray(rgba[..., 2::-1])
+
+
+def pair_figure(
+    dataset: Dataset,
+    k: int,
+    matches: np.ndarray | None = None,
+    estimate: np.ndarray | None = None,
+    model_overlap: bool | None = None,
+) -> np.ndarray:
+    """A BGR image of pair k: header, ego view | teammate view, bird's-eye view and legend.
+
+    matches [K x 2] (ego node, mate node) are a model's claims, drawn by whether they are
+    true, next to the true matches they missed; without them the true correspondences are
+    drawn. estimate [7] is the model's teammate pose in the ego frame (None: no overlap)."""
+    return draw_pair(dataset, k, matches, estimate, model_overlap).render()
+
+
+def draw_pair(
+    dataset: Dataset,
+    k: int,
+    matches: np.ndarray | None = None,
+    estimate: np.ndarray | None = None,
+    model_overlap: bool | None = None,
+) -> PairFigure:
+    """pair_figure's drawing, before rendering."""
     shard_index, local = dataset.locate(k)
     shard = dataset.shard(shard_index)
     pair = shard.pair(local)
     ego_view, mate_view = (int(v) for v in shard.arrays["pair_views"][local])
-    step = int(shard.arrays["view_step"][ego_view])
-    world = rebuild_world(dataset, shard_index, step)
-    vehicles = [int(shard.arrays["view_vehicle"][v]) for v in (ego_view, mate_view)]
-    images = [render_view(world, v) for v in vehicles]
+    world = rebuild_world(dataset, shard_index, int(shard.arrays["view_step"][ego_view]))
     camera = world.camera
-    true_sets = [shard.arrays["true_positions"][shard.view_slice(v)] for v in (ego_view, mate_view)]
-    pixels = [camera.project(p) for p in true_sets]
-    top = np.concatenate(images, axis=1)
-    truth = {tuple(m) for m in pair.correspondences().tolist()}
-    drawn = pair.correspondences() if matches is None else np.asarray(matches).reshape(-1, 2)
-    for i, j in drawn.tolist():
-        colour = GREEN if (i, j) in truth else RED
-        a = tuple(int(x) for x in pixels[0][i])
-        b = (int(pixels[1][j][0]) + camera.width, int(pixels[1][j][1]))
-        cv2.circle(top, a, 5, colour, -1, cv2.LINE_AA)
-        cv2.circle(top, b, 5, colour, -1, cv2.LINE_AA)
-        cv2.line(top, a, b, colour, 2, cv2.LINE_AA)
-    label = f"pair {k}: overlap={pair.overlap} true matches={len(truth)}"
-    cv2.putText(top, label, (12, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 2, cv2.LINE_AA)
-    bev = birds_eye(
-        pair.ego.positions,
-        pair.mate.positions,
+    ego_vehicle, mate_vehicle = (
+        int(shard.arrays["view_vehicle"][v]) for v in (ego_view, mate_view)
+    )
+    ego_true, mate_true = (
+        np.asarray(shard.arrays["true_positions"][shard.view_slice(v)], dtype=np.float64)
+        for v in (ego_view, mate_view)
+    )
+    layout = Layout.for_camera(camera)
+    figure = Figure(figsize=(layout.width / DPI, layout.height / DPI), dpi=DPI)
+    figure.patch.set_facecolor("white")
+
+    header = result_lines(pair, matches, estimate, model_overlap)
+    figure.text(
+        MARGIN_PX / layout.width,
+        1 - 14 / layout.height,
+        f"{dataset.split} pair {k} · {header[0]}",
+        fontsize=19,
+        fontweight="bold",
+        va="top",
+    )
+    figure.text(MARGIN_PX / layout.width, 1 - 56 / layout.height, header[1], fontsize=15, va="top")
+
+    ego_axes = view_panel(layout, figure, layout.ego_view, render_view(world, ego_vehicle))
+    ego_axes.set_title(
+        f"ego view (vehicle {ego_vehicle})",
+        loc="left",
+        fontsize=14,
+        fontweight="bold",
+        color=PALETTE["ego"],
+    )
+    mate_axes = view_panel(layout, figure, layout.mate_view, render_view(world, mate_vehicle))
+    mate_axes.set_title(
+        f"teammate view (vehicle {mate_vehicle})",
+        loc="left",
+        fontsize=14,
+        fontweight="bold",
+        color=PALETTE["teammate"],
+    )
+    sets = MatchSets.of(pair.correspondences(), matches)
+    pixels = (camera.project(ego_true), camera.project(mate_true))
+    lines = {
+        key: match_lines(figure, layout, camera, pixels, getattr(sets, kind), key, zorder)
+        for key, kind, zorder in (
+            ("missed match", "missed", 3),
+            ("true correspondence", "true", 4),
+            ("correct match", "correct", 5),
+            ("wrong match", "wrong", 6),
+        )
+        if (matches is None) == (kind == "true")
+    }
+
+    bev_axes = layout.axes(figure, layout.birds_eye)
+    ego_pose_in_town = shard.arrays["view_pose"][ego_view]
+    birds_eye(
+        bev_axes,
+        ego_true,
+        mate_true,
         pair.relative_pose,
         estimate,
-        width=top.shape[1],
-        height=480,
-        camera=camera,
+        camera,
+        buildings=buildings_in_ego_frame(world.town.buildings, ego_pose_in_town),
+        view_range_m=float(world.config.max_range_m),
     )
-    return np.concatenate([top, bev], axis=0)
+    bev_axes.set_title(
+        "bird's-eye view in the ego frame (metres)", loc="left", fontsize=14, fontweight="bold"
+    )
+    legend = legend_panel(layout, figure, sets, matches is not None, estimate)
+    if matches is not None:  # the header holds the model's result; the truth goes here
+        legend.axes.text(
+            0.025,
+            0.02,
+            "truth: " + textwrap.fill(truth_summary(pair), 46, subsequent_indent="  "),
+            fontsize=12,
+            va="bottom",
+            transform=legend.axes.transAxes,
+        )
+    return PairFigure(figure, ego_axes, mate_axes, bev_axes, legend, lines, header)
+
+
+def view_panel(
+    layout: Layout, figure: Figure, rect: tuple[float, float, float, float], bgr: np.ndarray
+) -> Axes:
+    """One camera image filling `rect`, framed by a border."""
+    axes = layout.axes(figure, rect)
+    axes.imshow(bgr[..., ::-1], aspect="auto", interpolation="antialiased")
+    axes.set_xticks([])
+    axes.set_yticks([])
+    for spine in axes.spines.values():
+        spine.set_linewidth(1.5)
+        spine.set_color("#404040")
+    return axes
+
+
+def view_pixel_to_figure(
+    layout: Layout, rect: tuple[float, float, float, float], camera: Camera, uv: np.ndarray
+) -> tuple[float, float]:
+    """A pixel of a camera image to figure fractions (0..1, origin bottom-left)."""
+    left, top, width, height = rect
+    x = left + float(uv[0]) / camera.width * width
+    y = top + float(uv[1]) / camera.height * height
+    return x / layout.width, 1 - y / layout.height
+
+
+def match_lines(
+    figure: Figure,
+    layout: Layout,
+    camera: Camera,
+    pixels: tuple[np.ndarray, np.ndarray],
+    pairs: np.ndarray,
+    key: str,
+    zorder: float,
+) -> list[Line2D]:
+    """Lines from ego node to mate node across both views, one colour per kind."""
+    drawn = []
+    for i, j in np.asarray(pairs).reshape(-1, 2).tolist():
+        a = view_pixel_to_figure(layout, layout.ego_view, camera, pixels[0][i])
+        b = view_pixel_to_figure(layout, layout.mate_view, camera, pixels[1][j])
+        line = Line2D(
+            [a[0], b[0]],
+            [a[1], b[1]],
+            transform=figure.transFigure,
+            color=PALETTE[key],
+            linewidth=3.0,
+            linestyle=(0, (4, 2)) if key == "missed match" else "-",
+            marker="o",
+            markersize=9,
+            markeredgecolor=LINE_EDGE,
+            markeredgewidth=1.2,
+            zorder=zorder,
+            path_effects=[patheffects.withStroke(linewidth=5.0, foreground=LINE_EDGE)],
+        )
+        figure.add_artist(line)
+        drawn.append(line)
+    return drawn
+
+
+# --- bird's-eye view ------------------------------------------------------------------------
+
+
+def buildings_in_ego_frame(buildings: np.ndarray, ego_pose_in_town: np.ndarray) -> np.ndarray:
+    """[B x 4 x 2] footprint corners of the town's buildings [B x (x0, y0, x1, y1, h)]."""
+    b = np.asarray(buildings, dtype=np.float64).reshape(-1, 5)
+    corners = np.stack(
+        [b[:, [0, 1]], b[:, [2, 1]], b[:, [2, 3]], b[:, [0, 3]]], axis=1
+    )  # [B x 4 x 2]
+    flat = np.concatenate([corners.reshape(-1, 2), np.zeros((len(b) * 4, 1))], axis=1)
+    return inverse_transform_points(ego_pose_in_town, flat)[:, :2].reshape(-1, 4, 2)
+
+
+def birds_eye_limits(
+    spots: np.ndarray, box_px: tuple[float, float]
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """x (ahead) and y (left) limits that show every spot [N x 2] with a margin, at one
+    scale on both axes, filling a box of (width, height) pixels."""
+    spots = np.asarray(spots, dtype=np.float64).reshape(-1, 2)
+    low, high = spots.min(axis=0), spots.max(axis=0)
+    centre = (low + high) / 2
+    margin = 0.08 * float(np.max(high - low)) + 6.0  # metres on every side
+    span = np.maximum(high - low + 2 * margin, MIN_BEV_SPAN_M * np.array([1.0, 0.5]))
+    metres_per_px = max(span[0] / box_px[0], span[1] / box_px[1])
+    half = np.array(box_px, dtype=np.float64) * metres_per_px / 2
+    return (
+        (centre[0] - half[0], centre[0] + half[0]),
+        (centre[1] - half[1], centre[1] + half[1]),
+    )
+
+
+def vehicle_outline(pose: np.ndarray, length_m: float) -> np.ndarray:
+    """[5 x 2] an arrow-nosed box of the vehicle at a [7] pose, nose forward."""
+    half_width = 0.45 * length_m / 2
+    shape = np.array(
+        [
+            [length_m / 2, 0.0],
+            [length_m / 4, half_width],
+            [-length_m / 2, half_width],
+            [-length_m / 2, -half_width],
+            [length_m / 4, -half_width],
+        ]
+    )
+    rotation = quaternion_to_matrix(np.asarray(pose)[3:7])[:2, :2]
+    return np.asarray(pose)[:2] + shape @ rotation.T
+
+
+def field_of_view(pose: np.ndarray, camera: Camera, range_m: float) -> np.ndarray:
+    """[K x 2] the camera's ground-plane field of view, a wedge out to `range_m`."""
+    half_fov = float(np.arctan(camera.cx / camera.fx))
+    angles = yaw_of(pose) + np.linspace(-half_fov, half_fov, 24)
+    arc = np.asarray(pose)[:2] + range_m * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return np.concatenate([np.asarray(pose)[None, :2], arc])
 
 
 def birds_eye(
+    axes: Axes,
     ego_points: np.ndarray,
     mate_points: np.ndarray,
     true_pose: np.ndarray,
     estimate: np.ndarray | None,
-    width: int,
-    height: int,
     camera: Camera,
-) -> np.ndarray:
-    """Top view in the ego frame: ego (blue), teammate at its true pose (green) with its
-    observed objects moved by that pose, and the estimated pose (red) when given."""
-    image = np.full((height, width, 3), 245, dtype=np.uint8)
-    poses = [true_pose] + ([estimate] if estimate is not None else [])
-    spots = np.concatenate([ego_points[:, :2], [[0, 0]]] + [p[None, :2] for p in poses])
-    centre = (spots.min(axis=0) + spots.max(axis=0)) / 2
-    span = max(float(np.ptp(spots, axis=0).max()), 20.0) * 1.15
-    scale = min(width, height) / span
+    buildings: np.ndarray | None = None,
+    view_range_m: float = 80.0,
+) -> None:
+    """Top view in the ego frame, ahead to the right and left up: the ego, the teammate at
+    its true pose with the objects it detects (mate_points [M x 3], its frame) moved there,
+    the objects the ego detects (ego_points [N x 3]), the estimate when given, buildings.
 
-    def px(xy: np.ndarray) -> tuple[int, int]:
-        # ego x (forward) points up the image, ego y (left) points left
-        return (
-            int(width / 2 - (xy[1] - centre[1]) * scale),
-            int(height / 2 - (xy[0] - centre[0]) * scale),
+    The limits cover both vehicles and all objects with a margin (birds_eye_limits); an
+    estimate far outside that is pointed at from the panel's edge instead."""
+    true_pose = np.asarray(true_pose, dtype=np.float64)
+    moved = transform_points(true_pose, mate_points)
+    spots = [np.zeros((1, 2)), true_pose[None, :2], ego_points[:, :2], moved[:, :2]]
+    base = np.concatenate(spots)
+    reach = max(float(np.ptp(base, axis=0).max()), 50.0)
+    estimate_shown = estimate is not None and bool(
+        np.all(np.isfinite(estimate))
+        and np.all(np.abs(estimate[:2] - (base.min(0) + base.max(0)) / 2) < reach)
+    )
+    if estimate_shown:
+        spots.append(np.asarray(estimate)[None, :2])
+    bbox = axes.get_position()
+    figure_px = axes.figure.get_size_inches() * axes.figure.dpi
+    box_px = (bbox.width * figure_px[0], bbox.height * figure_px[1])
+    xlim, ylim = birds_eye_limits(np.concatenate(spots), box_px)
+    metres_per_px = (xlim[1] - xlim[0]) / box_px[0]
+    length_m = max(4.5, VEHICLE_MIN_PX * metres_per_px)
+
+    axes.set_facecolor("white")
+    if buildings is not None:
+        for footprint in buildings:
+            axes.add_patch(
+                Polygon(footprint, closed=True, facecolor=PALETTE["building"], edgecolor="none")
+            )
+    ego_pose = np.array([0, 0, 0, 1, 0, 0, 0.0])
+    for pose, key in ((ego_pose, "ego"), (true_pose, "teammate")):
+        wedge = field_of_view(pose, camera, view_range_m)
+        axes.plot(*wedge[[1, 0, -1]].T, color=PALETTE[key], linewidth=1.0, alpha=0.6, zorder=3)
+    axes.scatter(
+        moved[:, 0],
+        moved[:, 1],
+        s=110,
+        facecolors="none",
+        edgecolors=PALETTE["teammate"],
+        linewidths=1.4,
+        zorder=4,
+    )
+    axes.scatter(
+        ego_points[:, 0],
+        ego_points[:, 1],
+        s=30,
+        color=PALETTE["ego"],
+        edgecolors="white",
+        linewidths=0.5,
+        zorder=5,
+    )
+    label_style = {"fontsize": 12, "fontweight": "bold", "textcoords": "offset points"}
+    white_box = {"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.8, "lw": 0}
+    vehicles = [(ego_pose, "ego", "ego", (-14, -4), "right")]
+    vehicles.append((true_pose, "teammate", "teammate (true)", (0, 16), "center"))
+    if estimate_shown:
+        vehicles.append((np.asarray(estimate), "estimate", "estimate", (0, -30), "center"))
+    for pose, key, name, offset, align in vehicles:
+        axes.add_patch(
+            Polygon(
+                vehicle_outline(pose, length_m),
+                closed=True,
+                facecolor=PALETTE[key],
+                edgecolor="white",
+                linewidth=1.0,
+                alpha=0.9 if key == "estimate" else 1.0,
+                zorder=7 if key == "estimate" else 6,
+            )
+        )
+        axes.annotate(
+            name,
+            pose[:2],
+            xytext=offset,
+            ha=align,
+            color=PALETTE[key],
+            bbox=white_box,
+            zorder=8,
+            **label_style,
+        )
+    if estimate is not None and not estimate_shown:
+        off_panel_pointer(axes, np.asarray(estimate), true_pose, xlim, ylim)
+    axes.set_xlim(*xlim)
+    axes.set_ylim(*ylim)
+    axes.set_aspect("equal", adjustable="datalim")
+    axes.set_xlabel("metres ahead of the ego", fontsize=12)
+    axes.set_ylabel("metres to the ego's left", fontsize=12)
+    axes.tick_params(labelsize=11)
+    axes.grid(True, color="#E8E8E8", linewidth=0.8)
+    axes.set_axisbelow(True)
+
+
+def off_panel_pointer(
+    axes: Axes,
+    estimate: np.ndarray,
+    true_pose: np.ndarray,
+    xlim: tuple[float, float],
+    ylim: tuple[float, float],
+) -> None:
+    """An arrow from the panel's centre towards an estimate too far away to show."""
+    centre = np.array([np.mean(xlim), np.mean(ylim)])
+    direction = estimate[:2] - centre
+    if not np.all(np.isfinite(direction)) or not np.any(direction):
+        return
+    half = np.array([xlim[1] - xlim[0], ylim[1] - ylim[0]]) / 2 * 0.9
+    tip = centre + direction * float(np.min(half / np.maximum(np.abs(direction), 1e-9)))
+    distance = float(np.linalg.norm(estimate[:3] - true_pose[:3]))
+    axes.annotate(
+        f"estimate off the panel, {distance:.0f} m from the truth",
+        tip,
+        xytext=centre + (tip - centre) * 0.6,
+        color=PALETTE["estimate"],
+        fontsize=12,
+        fontweight="bold",
+        ha="center",
+        arrowprops={"arrowstyle": "-|>", "color": PALETTE["estimate"], "lw": 2},
+        zorder=8,
+    )
+
+
+# --- legend ---------------------------------------------------------------------------------
+
+
+def legend_handles(
+    sets: MatchSets, with_model: bool, estimate: np.ndarray | None
+) -> list[Line2D | Patch]:
+    """One entry per colour on the figure, with counts for the match lines."""
+
+    def line(key: str, label: str, dashed: bool = False) -> Line2D:
+        return Line2D(
+            [],
+            [],
+            color=PALETTE[key],
+            linewidth=3,
+            linestyle="--" if dashed else "-",
+            marker="o",
+            markersize=8,
+            markeredgecolor=LINE_EDGE,
+            label=label,
+            path_effects=[patheffects.withStroke(linewidth=5.0, foreground=LINE_EDGE)],
         )
 
-    def vehicle(pose: np.ndarray, colour: tuple) -> None:
-        r = quaternion_to_matrix(pose[3:7])[:2, :2]
-        outline = np.array([[2.5, 0.0], [-2.0, 1.0], [-2.0, -1.0]]) * 1.6
-        pts = np.array([px(pose[:2] + r @ p) for p in outline], dtype=np.int32)
-        cv2.fillPoly(image, [pts], colour, cv2.LINE_AA)
-        half_fov = np.arctan(camera.cx / camera.fx)
-        for side in (-1, 1):
-            ray = r @ np.array([np.cos(side * half_fov), np.sin(side * half_fov)]) * 30
-            cv2.line(image, px(pose[:2]), px(pose[:2] + ray), colour, 1, cv2.LINE_AA)
+    def vehicle(key: str, label: str) -> Line2D:
+        return Line2D(
+            [],
+            [],
+            color=PALETTE[key],
+            linestyle="none",
+            marker=">",
+            markersize=14,
+            markeredgecolor="white",
+            label=label,
+        )
 
-    for metres in np.arange(np.floor((centre.min() - span) / 10) * 10, centre.max() + span, 10):
-        u, v = px(np.array([metres, metres]))
-        cv2.line(image, (u, 0), (u, height), (225, 225, 225), 1)
-        cv2.line(image, (0, v), (width, v), (225, 225, 225), 1)
-    rotation = quaternion_to_matrix(true_pose[3:7])
-    moved = mate_points @ rotation.T + true_pose[:3]
-    for p in ego_points:
-        cv2.circle(image, px(p[:2]), 4, (200, 100, 30), -1, cv2.LINE_AA)
-    for p in moved:
-        cv2.circle(image, px(p[:2]), 4, GREEN, 1, cv2.LINE_AA)
-    vehicle(np.array([0, 0, 0, 1, 0, 0, 0.0]), (200, 100, 30))
-    vehicle(np.asarray(true_pose), GREEN)
-    if estimate is not None:
-        vehicle(np.asarray(estimate), RED)
-    cv2.putText(
-        image,
-        "ego (blue), teammate true (green), estimate (red); 10 m grid",
-        (12, 24),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.6,
-        (0, 0, 0),
-        1,
-        cv2.LINE_AA,
+    if with_model:
+        handles = [
+            line("correct match", f"correct predicted match ({len(sets.correct)})"),
+            line("wrong match", f"wrong predicted match ({len(sets.wrong)})"),
+            line("missed match", f"missed true match ({len(sets.missed)})", dashed=True),
+        ]
+    else:
+        handles = [line("true correspondence", f"true correspondence ({len(sets.true)})")]
+    handles += [
+        vehicle(
+            "ego", "ego vehicle, its camera's field of view\nand the objects it detects (dots)"
+        ),
+        vehicle(
+            "teammate",
+            "teammate at its true pose, its field of view\nand the objects it detects (rings)",
+        ),
+    ]
+    if with_model:
+        none = "" if estimate is not None else " (none)"
+        handles.append(vehicle("estimate", f"teammate at the model's estimated pose{none}"))
+    handles.append(Patch(facecolor=PALETTE["building"], label="buildings"))
+    return handles
+
+
+def legend_panel(
+    layout: Layout,
+    figure: Figure,
+    sets: MatchSets,
+    with_model: bool,
+    estimate: np.ndarray | None,
+) -> Legend:
+    axes = layout.axes(figure, layout.legend)
+    axes.set_axis_off()
+    legend = axes.legend(
+        handles=legend_handles(sets, with_model, estimate),
+        loc="upper left",
+        fontsize=13,
+        title="legend",
+        title_fontproperties={"size": 14, "weight": "bold"},
+        alignment="left",
+        frameon=True,
+        borderpad=0.8,
+        labelspacing=0.9,
+        handlelength=2.6,
     )
-    return image
+    return legend
+
+
+def legend_colours(legend: Legend) -> list[str]:
+    """The colour of each legend entry, as '#rrggbb'."""
+    colours = []
+    for handle in legend.legend_handles:
+        if isinstance(handle, Line2D):
+            colours.append(to_hex(handle.get_color()))
+        else:
+            colours.append(to_hex(handle.get_facecolor()))
+    return colours
+
+
+# --- output ---------------------------------------------------------------------------------
 
 
 def write_png(path: str | Path, image: np.ndarray) -> None:
+    """Write a BGR image; the extension (one of SUPPORTED_EXTENSIONS) picks the format."""
     path = Path(path)
+    if path.suffix.lower() not in SUPPORTED_EXTENSIONS:
+        raise ValueError(
+            f"{path}: cannot write '{path.suffix}' images (use {', '.join(SUPPORTED_EXTENSIONS)})"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image):
+    options = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else []
+    if not cv2.imwrite(str(path), image, options):
         raise OSError(f"could not write {path}")
+
+
+def distinct(colours: Sequence[str], min_distance: float = 60.0) -> bool:
+    """Are the '#rrggbb' colours pairwise at least `min_distance` apart in RGB (0-255)?"""
+    rgb = np.array([[int(c[k : k + 2], 16) for k in (1, 3, 5)] for c in colours], float)
+    gaps = np.linalg.norm(rgb[:, None] - rgb[None], axis=-1)
+    return bool(np.all(gaps[~np.eye(len(rgb), dtype=bool)] >= min_distance))
