@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from bench.plots import figure, print_machine, save, write_json
+from nope.checkpoint import load_model
 from nope.dataset import Dataset
 from nope.evaluate import match_probabilities
 from nope.geometry import ransac_pose, rotation_error_deg, translation_error
-from nope.inference import load_model
 
 
 def oracle_pose_errors(pairs) -> dict[int, list[tuple[float, float]]]:
@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     three_plus = [e for k, v in errors.items() if k >= 3 for e in v]
     model, _ = load_model(args.checkpoint)
-    probs = match_probabilities(model, pairs)
+    probs = match_probabilities(model.compile(), pairs)
     strongest = np.array([p.max() if p.size else 0.0 for p in probs])
     evidence = covisibility_evidence(pairs, probs, model.conf.geomatch)
     hard = shared < 3  # non-overlapping, or 1 or 2 shared objects

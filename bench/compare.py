@@ -33,10 +33,11 @@ from nope.baselines import (
     essential_matrix_pose,
     geometric_pose,
 )
+from nope.checkpoint import load_model
 from nope.dataset import Dataset
 from nope.evaluate import HEADLINE_METRICS, Decisions, nope_decisions, score
 from nope.geomatch import geometric_matches
-from nope.inference import load_model
+from nope.predict import update_geomatch
 from v2x.over_codec import checkpoint_codebooks, receive_all
 from v2x.world import WorldConfig
 from v2x.world.sensor import Camera
@@ -81,6 +82,7 @@ def _essential(pair, matches: np.ndarray, camera: Camera) -> np.ndarray | None:
 def nope_methods(pairs, checkpoint: str | None, camera: Camera) -> tuple[dict, float]:
     """The rows of one checkpoint, named by its head; also its pairs/s (geometric matcher)."""
     model, _ = load_model(checkpoint)
+    model.compile()  # traced high level: the same decisions, faster
     name = f"NOPE ({model.conf.head} head)"
     model.conf.matcher = "hungarian"  # the paper's matcher
     paper, _ = nope_decisions(model, pairs)
@@ -123,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     pairs, sizes = receive_all([dataset[k] for k in range(count)], args.budget, None, books)
     camera = Camera.from_config(WorldConfig())
     start = time.time()
-    methods = appearance_methods(pairs, camera, model.update_geomatch({})["alternatives"])
+    methods = appearance_methods(pairs, camera, update_geomatch(model, {})["alternatives"])
     nope, speed = nope_methods(pairs, args.checkpoint, camera)
     methods.update(nope)
     if args.head_variant:

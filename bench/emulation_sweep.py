@@ -73,7 +73,7 @@ def emulator_command() -> list[str] | None:
 
 def checkpoint_for(args, directory: Path) -> tuple[str, str]:
     """(path, description) of the model the ego runs."""
-    from nope.inference import DEFAULT_CHECKPOINT
+    from nope.checkpoint import DEFAULT_CHECKPOINT
 
     if args.checkpoint:
         return args.checkpoint, f"checkpoint {args.checkpoint}"

@@ -45,17 +45,14 @@ SKIP_LIMIT = 0.01
 
 def default_checkpoint(directory: Path) -> tuple[str, str]:
     """(path, description): the shipped model, or an untrained NOPE saved in `directory`."""
-    from nope.inference import DEFAULT_CHECKPOINT
+    from nope.checkpoint import DEFAULT_CHECKPOINT, checkpoint_state, save_checkpoint
 
     if DEFAULT_CHECKPOINT.is_file():
         return str(DEFAULT_CHECKPOINT), "shipped default"
     from nope.model import NOPE
-    from nope.train import CHECKPOINT_FORMAT, save_checkpoint
 
-    model = NOPE()
     path = directory / "untrained.pt"
-    state = {"format": CHECKPOINT_FORMAT, "model_conf": model.conf.__dict__}
-    save_checkpoint(path, {**state, "model": model.state_dict()})
+    save_checkpoint(path, checkpoint_state(NOPE()))
     return str(path), "untrained NOPE (the shipped model is missing)"
 
 

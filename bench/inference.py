@@ -4,16 +4,16 @@
                               [--sizes 10,20,40,80] [--batch 64] [--seconds 2]
                               [--alternatives N] [--data DIR [--real-pairs 300]]
 
-For graphs of 10, 20, 40 and 80 nodes it times `model.match` (high level: encoder,
-consensus, thresholded Hungarian assignment) and `model.predict` (match plus the
-geometric pose and, where needed, the learned pose), each one pair per call and `--batch`
-pairs per call. The graphs are synthetic: random unit features, positions uniform over an
-80 m, 90 degree camera frustum (x forward, 0 to 3 m up), Delaunay edges, nodes in range
-order. Half of the teammate's nodes are the ego's objects seen from a pose a few metres and
-up to 30 degrees away (noisy positions and features), so a trained model finds matches
-and predict's RANSAC runs as it would on real pairs. Only the model call is timed: the
-batches are collated beforehand. Each cell runs for at least `--seconds` after a warm-up
-call.
+For graphs of 10, 20, 40 and 80 nodes it times `nope.predict.match` (high level: encoder,
+consensus, thresholded Hungarian assignment) and `nope.predict.predict` (the network plus
+the geometric matcher and, where needed, the learned pose), each one pair per call and
+`--batch` pairs per call, on the compiled model (NOPE.compile: the traced high level). The
+graphs are synthetic: random unit features, positions uniform over an 80 m, 90 degree camera
+frustum (x forward, 0 to 3 m up), Delaunay edges, nodes in range order. Half of the
+teammate's nodes are the ego's objects seen from a pose a few metres and up to 30 degrees
+away (noisy positions and features), so a trained model finds matches and predict's RANSAC
+runs as it would on real pairs. Only the model call is timed: the batches are collated
+beforehand. Each cell runs for at least `--seconds` after a warm-up call.
 
 The model: --checkpoint (its architecture comes from the checkpoint), else the shipped
 model, else an untrained NOPE({"dim": 128}) (the speed of match does not depend on the
@@ -50,29 +50,27 @@ MODES = ("single", "batched")
 
 
 def untrained_checkpoint(path: str | Path, conf: dict | None = None, extras: dict | None = None):
-    """Save an untrained NOPE (seeded, default conf {"dim": 128}) in the nope/train.py
-    checkpoint format; `extras` (e.g. {"codebook": ...}) are stored with it. Returns path."""
+    """Save an untrained NOPE (seeded, default conf {"dim": 128}) in the nope.checkpoint
+    format; `extras` (e.g. {"codebook": ...}) are stored with it. Returns path."""
     import torch
 
+    from nope.checkpoint import checkpoint_state, save_checkpoint
     from nope.model import NOPE
-    from nope.train import CHECKPOINT_FORMAT, save_checkpoint
 
     torch.manual_seed(0)
-    model = NOPE(conf or UNTRAINED_CONF)
     path = Path(path)
-    state = {
-        "format": CHECKPOINT_FORMAT,
-        "model_conf": model.conf.__dict__,
-        "model": model.state_dict(),
-        **(extras or {}),
-    }
-    save_checkpoint(path, state)
+    save_checkpoint(path, checkpoint_state(NOPE(conf or UNTRAINED_CONF), **(extras or {})))
     return path
 
 
 def load(checkpoint: str | None):
-    """(model in eval mode, description)."""
-    from nope.inference import DEFAULT_CHECKPOINT, load_model
+    """(model in eval mode, compiled, description)."""
+    model, description = _load(checkpoint)
+    return model.compile(), description
+
+
+def _load(checkpoint: str | None):
+    from nope.checkpoint import DEFAULT_CHECKPOINT, load_model
 
     if checkpoint is not None:
         return load_model(checkpoint)[0], f"checkpoint {checkpoint}"
@@ -139,11 +137,12 @@ def timed(call, batches: list, per_call: int, min_seconds: float) -> dict[str, f
 def measure(model, sizes, batch: int, min_seconds: float, seed: int) -> dict[str, Any]:
     import torch
 
+    from nope import predict
     from nope.batch import collate_graphs
 
     model.eval()
     dim, max_nodes = model.conf.input_dim, model.conf.max_nodes
-    ops = {"match": model.match, "predict": model.predict}
+    ops = {"match": partial(predict.match, model), "predict": partial(predict.predict, model)}
     results: dict[str, Any] = {op: {mode: {} for mode in MODES} for op in OPS}
     overlap_share: dict[str, float] = {}
     with torch.inference_mode():
@@ -152,7 +151,8 @@ def measure(model, sizes, batch: int, min_seconds: float, seed: int) -> dict[str
             pairs = [synthetic_pair(rng, n, dim) for _ in range(batch)]
             singles = [collate_graphs([e], [m], max_nodes) for e, m in pairs]
             batched = [collate_graphs([e for e, _ in pairs], [m for _, m in pairs], max_nodes)]
-            overlap_share[str(n)] = float(np.mean(model.match(batched[0])["overlap"]))
+            found = predict.match(model, batched[0])
+            overlap_share[str(n)] = float(np.mean([pair.overlap for pair in found]))
             for op, call in ops.items():
                 results[op]["single"][str(n)] = timed(call, singles, 1, min_seconds)
                 results[op]["batched"][str(n)] = timed(call, batched, batch, min_seconds)
@@ -160,12 +160,13 @@ def measure(model, sizes, batch: int, min_seconds: float, seed: int) -> dict[str
 
 
 def real_pairs(model, data_dir: str | Path, count: int, min_seconds: float) -> dict[str, float]:
-    """`model.predict` one pair at a time on `count` test pairs of a dataset (evenly spaced
-    over its test split), and how that time splits between the network (stack, encoder,
-    assignment) and the geometric matcher, each timed on its own over the same pairs (as
-    `timed`, cycling over them for at least `min_seconds`)."""
+    """`nope.predict.predict` one pair at a time on `count` test pairs of a dataset (evenly
+    spaced over its test split), and how that time splits between the network (stack,
+    encoder, assignment) and the geometric matcher, each timed on its own over the same pairs
+    (as `timed`, cycling over them for at least `min_seconds`)."""
     import torch
 
+    from nope import predict
     from nope.batch import collate
     from nope.dataset import Dataset
 
@@ -181,15 +182,15 @@ def real_pairs(model, data_dir: str | Path, count: int, min_seconds: float) -> d
         return 1e3 / timed(lambda item: call(*item), inputs, 1, min_seconds)["pairs_per_s"]
 
     with torch.inference_mode():
-        predict = per_pair_ms(model.predict, [(d,) for d in singles])
+        predict_ms = per_pair_ms(partial(predict.predict, model), [(d,) for d in singles])
         net = per_pair_ms(network, [(d,) for d in singles])
-        outputs = [(d, network(d), None) for d in singles]
-        geometry = per_pair_ms(model._geometric_matches, outputs)
+        outputs = [(model, d, network(d)["match_probs"]) for d in singles]
+        geometry = per_pair_ms(predict.match_geometrically, outputs)
     return {
         "pairs": len(pairs),
         "nodes_mean": float(np.mean([(p.ego.num_nodes + p.mate.num_nodes) / 2 for p in pairs])),
-        "predict_ms": predict,
-        "pairs_per_s": 1e3 / predict,
+        "predict_ms": predict_ms,
+        "pairs_per_s": 1e3 / predict_ms,
         "network_ms": net,
         "geometric_matcher_ms": geometry,
     }
@@ -332,7 +333,9 @@ def main(argv: list[str] | None = None) -> int:
         print("inference: error: --alternatives must be at least 1", file=sys.stderr)
         return 2
     overrides = {} if args.alternatives is None else {"alternatives": args.alternatives}
-    alternatives = model.update_geomatch(overrides)["alternatives"]
+    from nope.predict import update_geomatch
+
+    alternatives = update_geomatch(model, overrides)["alternatives"]
     if max(sizes) > model.conf.max_nodes:
         print(f"inference: error: max_nodes is {model.conf.max_nodes}", file=sys.stderr)
         return 2

@@ -89,16 +89,13 @@ def pca_codebook(checkpoint: str | None, graphs):
     A packet's size does not depend on the codebook's values, only on its k and inner
     quantizer, so fitting on the measured world itself is harmless here."""
     import codec
+    from nope.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
     from v2x.over_codec import PCA_CODEBOOK_ID, checkpoint_codebooks
 
     path = checkpoint
     if path is None:
-        from nope.inference import DEFAULT_CHECKPOINT
-
         path = str(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None
     if path is not None:
-        from nope.train import load_checkpoint
-
         books = checkpoint_codebooks(load_checkpoint(path))
         if "pca" in books:
             return books["pca"], f"checkpoint {path}"

@@ -274,8 +274,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from bench.plots import bytes_label, print_machine, write_json
+    from nope.checkpoint import load_model
     from nope.dataset import Dataset
-    from nope.inference import load_model
     from v2x.over_codec import PQ_SUBVECTORS, checkpoint_codebooks, fit_pq
 
     torch.set_num_threads(args.threads)
@@ -290,6 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as error:
         print(f"rate_distortion: error: {error}", file=sys.stderr)
         return 2
+    model.compile()  # every point runs the network on every pair
     stored = checkpoint_codebooks(state)
     books = {"pca": stored.get("pca")}
     start = time.time()

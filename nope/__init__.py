@@ -1,4 +1,5 @@
-"""NOPE: the observation graph and the method (model, geometry, training, evaluation)."""
+"""NOPE: the observation graph and the method (network, decisions, geometry, checkpoints,
+training, evaluation)."""
 
 from nope.graph import FEATURE_DIM, ObservationGraph, delaunay_edges
 

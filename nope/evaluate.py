@@ -21,6 +21,7 @@ from nope.batch import collate
 from nope.dataset import PairRecord
 from nope.metrics import MatchCounts
 from nope.model import NOPE
+from nope.predict import predict
 
 # the metrics tables lead with, in this order
 HEADLINE_METRICS = (
@@ -100,7 +101,8 @@ def score(pairs: Sequence[PairRecord], decisions: Sequence[Decisions]) -> dict:
 def nope_decisions(
     model: NOPE, pairs: Sequence[PairRecord], batch_size: int = 64, ransac_conf: dict | None = None
 ) -> tuple[list[Decisions], float]:
-    """Run NOPE in eval mode; returns decisions and the model's seconds (batched).
+    """Run NOPE in eval mode (nope.predict); returns decisions and the model's seconds
+    (batched). Compile the model first for speed (NOPE.compile).
 
     Learned and geometric poses are both kept (extra_poses) so their gain is visible."""
     model.eval()
@@ -111,18 +113,18 @@ def nope_decisions(
             chunk = pairs[start : start + batch_size]
             data = collate(chunk, model.conf.max_nodes)
             began = time.perf_counter()
-            out = model.predict(data, learned_pose="always", ransac_conf=ransac_conf)
+            predictions = predict(model, data, learned_pose="always", ransac_conf=ransac_conf)
             seconds += time.perf_counter() - began
-            for k in range(len(chunk)):
-                overlap = bool(out["overlap"][k])
-                geometric = out["pose_geometric"][k] if out["geometric_success"][k] else None
+            for pair in predictions:
+                overlap = pair.overlap
+                geometric = pair.pose_geometric if pair.geometric_success else None
                 decisions.append(
                     Decisions(
-                        matches=out["matches"][k],
+                        matches=pair.matches,
                         overlap=overlap,
-                        pose=out["pose"][k] if overlap else None,
+                        pose=pair.pose if overlap else None,
                         extra_poses={
-                            "learned": out["pose_learned"][k] if overlap else None,
+                            "learned": pair.pose_learned if overlap else None,
                             "geometric": geometric if overlap else None,
                         },
                     )

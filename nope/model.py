@@ -39,10 +39,11 @@ by node position, so inference is deterministic and a pair gives the same result
 batch it is padded into. The paper's indicator function epsilon(S + D, tau) is applied only at
 inference (nope.matching); training uses the logits.
 
-Assignment heads (conf "head"): "sigmoid" (the NOPE main model) scores every pair
+Assignment heads (conf "head"): "sigmoid" (the paper's NOPE head) scores every pair
 independently with sigmoid(S + D), trained with balanced BCE; "dustbin" (SuperGlue/LightGlue
-baseline) appends a learnable dustbin score and normalizes with a dual softmax, or with
-log-space Sinkhorn when `sinkhorn_iters` > 0, trained with the matching NLL.
+style; the default and the shipped model's) appends a learnable dustbin score and normalizes
+with a dual softmax, or with log-space Sinkhorn when `sinkhorn_iters` > 0, trained with the
+matching NLL.
 
 Low level (III-C). Index embeddings U[i] (eq. 8), bidirectional position-aware cross-attention
 (eqs. 9-10), attention-gate pooling (eqs. 11-13) and an MLP from both pooled embeddings to a
@@ -57,6 +58,10 @@ matching several-fold. The pose network still reads the encoder's embeddings.
 Padding. Inside `forward` both graphs are padded to one length L = max(N, M, 1) so ego and mate
 run through shared modules as one [2B x L] batch. Every softmax is masked, and a fully masked
 row gives zeros rather than NaN, so empty graphs are safe and padding never changes a result.
+
+This module is the network alone. The decisions made from its output (matches, overlap, the
+reported pose) are nope.predict's, checkpoints are nope.checkpoint's, and `NOPE.compile()`
+opts in to running the high level as a TorchScript trace for inference.
 """
 
 from __future__ import annotations
@@ -66,12 +71,9 @@ import weakref
 from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
-
-from nope import geomatch, geometry, matching
 
 NEG = -1e4  # fill for masked logits: sigmoid and exp of it are exactly 0 in float32
 NEG_BIG = -1e9  # additive attention mask: far below any logit, yet finite (no inf - inf)
@@ -540,9 +542,12 @@ class NOPE(nn.Module):
         pose_t [B x 3], pose_q [B x 4]  the mate's pose in the ego frame (q unit, w, x, y, z)
     """
 
+    # The defaults are the project's model: the shipped nope/assets/nope-default.pt and
+    # `v2x train` use dim 128 and the dustbin head. A checkpoint stores its whole conf
+    # (nope.checkpoint), so changing a default here never changes a loaded model.
     default_conf: dict[str, Any] = {
         "input_dim": 384,  # width of the visual features (DINOv2 ViT-S/14)
-        "dim": 256,  # width d of every node embedding
+        "dim": 128,  # width d of every node embedding
         "mlp_ratio": 2,  # hidden width of every feed-forward MLP, in multiples of dim
         "encoder_layers": 2,  # L graph-attention layers in Psi
         "encoder_heads": 4,  # attention heads in Psi
@@ -556,7 +561,7 @@ class NOPE(nn.Module):
         "consensus_dim": 32,  # width of Psi_2's embeddings
         "consensus_layers": 2,  # message-passing layers in Psi_2
         "consensus_seed": 0,  # seed of the fixed eval-mode indicator features
-        "head": "sigmoid",  # "sigmoid" (NOPE) or "dustbin" (SuperGlue/LightGlue baseline)
+        "head": "dustbin",  # "dustbin" (SuperGlue/LightGlue style) or "sigmoid" (the paper's)
         "sinkhorn_iters": 0,  # dustbin head: 0 = dual softmax, > 0 = log-OT iterations
         "max_nodes": 128,  # rows of the index embedding U; larger graphs are rejected
         "pose": True,  # build the low-level pose network
@@ -566,6 +571,8 @@ class NOPE(nn.Module):
         "pose_positions": True,  # add an MLP embedding of each node's own-frame position
         "detach_pose_input": True,  # L_low trains only the pose network, not the encoder
         "translation_scale": 10.0,  # metres; the pose MLP's translation output is scaled by it
+        # The decision settings, read by nope.predict; kept here so that a checkpoint carries
+        # them with the weights they were tuned for.
         "match_threshold": 0.65,  # tau on match probability, for match() and the paper's matcher
         "min_matches": 1,  # overlap iff at least this many matches, for match() and "hungarian"
         "matcher": "geometric",  # predict(): "geometric" (nope.geomatch) or "hungarian" (paper)
@@ -583,7 +590,8 @@ class NOPE(nn.Module):
             raise ValueError(f"head must be 'sigmoid' or 'dustbin', got {c.head!r}")
         if c.matcher not in ("geometric", "hungarian"):
             raise ValueError(f"matcher must be 'geometric' or 'hungarian', got {c.matcher!r}")
-        self.update_geomatch({})  # validates the conf's geomatch overrides
+        # (conf.geomatch is nope.geomatch's to check: nope.predict.update_geomatch, which
+        # nope.checkpoint.model_from_checkpoint runs)
         self.encoder = GraphEncoder(
             c.input_dim, c.dim, c.encoder_layers, c.encoder_heads,
             c.attention_dropout, c.mlp_dropout, c.edge_scale, c.mlp_ratio,
@@ -599,16 +607,7 @@ class NOPE(nn.Module):
         )  # fmt: skip
         self.dustbin = DustbinAssignment(c.sinkhorn_iters) if c.head == "dustbin" else None
         self.pose = PoseNetwork(c) if c.pose else None
-        self.trace_inference = True  # eval mode: encoder and consensus as a trace (high_level)
-
-    def update_geomatch(self, overrides: dict[str, Any]) -> dict[str, Any]:
-        """Merge `overrides` into conf.geomatch (the geometric matcher's settings, e.g.
-        {"alternatives": 1}); unknown keys raise. Returns the effective settings, defaults
-        of nope.geomatch included."""
-        merged = {**self.conf.geomatch, **overrides}
-        geomatch.check_conf(merged)
-        self.conf.geomatch = merged
-        return {**geomatch.default_conf, **merged}
+        self.trace_inference = False  # compile() turns it on: high_level as a trace in eval
 
     def stack(self, data: dict[str, Tensor]) -> dict[str, Tensor]:
         """Pad ego and mate to L = max(N, M, 1) nodes and stack them: [2B x L x ...], ego first.
@@ -717,10 +716,8 @@ class NOPE(nn.Module):
     ) -> tuple[dict[str, Tensor], Tensor, dict[str, Tensor]]:
         """Stacked graphs, embeddings H and `assign`'s output, for inference (eval mode).
 
-        In eval mode the encoder, the consensus and the assignment head run as a
-        TorchScript trace (`_traced`): the same operations without Python's overhead
-        between them, bit for bit the same result, 2.0 ms less per real test pair one at a
-        time (4.4 -> 2.5 ms).
+        After `compile()`, in eval mode the encoder, the consensus and the assignment head
+        run as a TorchScript trace (`_traced`); otherwise eagerly, with the same result.
         """
         g = self.stack(data)
         traced = self._traced()
@@ -731,13 +728,30 @@ class NOPE(nn.Module):
         h, *outputs = traced(*(g[key] for key in keys), data["ego_mask"], data["mate_mask"])
         return g, h, dict(zip(_HighLevel.OUTPUTS, outputs))
 
+    def compile(self) -> NOPE:
+        """Opt in to the traced high level for inference; returns the model.
+
+        In eval mode `high_level` (which nope.predict and nope.evaluate use) then runs the
+        encoder, the consensus and the assignment head as one TorchScript trace: the same
+        operations without Python's overhead between them, bit for bit the same result,
+        2.0 ms less per real test pair one at a time (4.4 -> 2.5 ms). The trace is made on
+        the first eval-mode call, which with the next one takes about 0.3 s, so a model that
+        serves only a pair or two is better left eager; training mode never uses it.
+
+        Named after LightGlue's compile(), it replaces nn.Module.compile (torch.compile),
+        which took 45 s to compile this network here (docs/model.md).
+        """
+        self.trace_inference = True
+        return self
+
     def _traced(self) -> torch.jit.ScriptModule | None:
         """A trace of `_HighLevel(self)` for eval mode, made on first use; None in training
-        mode or with `trace_inference` off. The trace shares the parameter tensors, so
-        training steps and load_state_dict's in-place copies reach it; whatever gives the
-        model new parameter tensors (.to(), .double(), load_state_dict(assign=True)) drops
-        it (`_apply`, `load_state_dict`). Assigning a new Parameter to a submodule by hand
-        does not: set trace_inference to False before doing that."""
+        mode or before `compile()`. The trace shares the parameter tensors, so training
+        steps and load_state_dict's in-place copies reach it; whatever gives the model new
+        parameter tensors (.to(), .double(), load_state_dict(assign=True)) drops it
+        (`_apply`, `load_state_dict`), and the next use traces again. Assigning a new
+        Parameter to a submodule by hand does not: set trace_inference to False before
+        doing that."""
         if self.training or not self.trace_inference:
             return None
         traced = _TRACES.get(self)
@@ -765,130 +779,3 @@ class NOPE(nn.Module):
     def load_state_dict(self, *args, **kwargs):
         _TRACES.pop(self, None)  # with assign=True the parameters are new tensors
         return super().load_state_dict(*args, **kwargs)
-
-    @torch.inference_mode()
-    def match(
-        self, data: dict[str, Tensor], pred: dict[str, Tensor] | None = None
-    ) -> dict[str, Any]:
-        """Thresholded Hungarian matches (nope.matching.match_batch); call in eval mode."""
-        if pred is None:
-            pred = self.high_level(data)[2]
-        return matching.match_batch(
-            pred["match_probs"].cpu().numpy(),
-            data["ego_mask"].cpu().numpy(),
-            data["mate_mask"].cpu().numpy(),
-            threshold=self.conf.match_threshold,
-            min_matches=self.conf.min_matches,
-        )
-
-    @torch.inference_mode()
-    def predict(
-        self,
-        data: dict[str, Tensor],
-        learned_pose: str = "auto",
-        ransac_conf: dict[str, Any] | None = None,
-    ) -> dict[str, Any]:
-        """Full inference (numpy out); call in eval mode.
-
-        conf.matcher "geometric" (default): nope.geomatch finds the matches one rigid motion
-        explains, decides overlap by their number and gives the geometric pose with them.
-        "hungarian" (the paper): matches and overlap as in `match`, then for overlapping
-        pairs a RANSAC pose on those matches, which drops the matches it rejects
-        (verify_matches). Either way the learned pose is combined by nope.geometry.combine.
-        learned_pose: "auto" runs the low-level network only where it is needed (overlap
-        detected, no geometric pose), which saves most of its cost; "always" runs it on every
-        pair. Returns the keys of `match` plus:
-            pose_learned [B x 7] (NaN where not computed), pose_geometric [B x 7],
-            geometric_success [B] bool, num_inliers [B], pose [B x 7] (NaN without overlap),
-            pose_source [B] str: "geometric", "learned" or "none" (no overlap detected).
-        """
-        if learned_pose not in ("auto", "always"):
-            raise ValueError(f"learned_pose must be 'auto' or 'always', got {learned_pose!r}")
-        g, h, pred = self.high_level(data)
-        if self.conf.matcher == "geometric":
-            result, estimates = self._geometric_matches(data, pred, ransac_conf)
-        else:
-            result = self.match(data, pred)
-            estimates = self._ransac_on_matches(data, result, ransac_conf)
-        b = len(result["num_matches"])
-        success = np.array([e.success for e in estimates], bool)
-        need = np.ones(b, bool) if learned_pose == "always" else result["overlap"] & ~success
-        learned = np.full((b, 7), np.nan)
-        if need.any() and self.pose is not None:
-            index = torch.from_numpy(np.flatnonzero(need)).to(h.device)
-            p = self.regress_pose(h, g, index)
-            learned[need] = torch.cat([p["pose_t"], p["pose_q"]], -1).double().cpu().numpy()
-        poses, sources = np.full((b, 7), np.nan), np.full(b, "none", dtype=object)
-        for k in np.flatnonzero(result["overlap"]):
-            if success[k] or np.isfinite(learned[k]).all():  # pose=False leaves learned NaN
-                poses[k], sources[k] = geometry.combine(estimates[k], learned[k])
-        if self.conf.matcher == "hungarian" and self.conf.verify_matches:
-            self._keep_inliers(result, estimates)
-        result.update(
-            pose_learned=learned,
-            pose_geometric=np.stack([e.pose for e in estimates]),
-            geometric_success=success,
-            num_inliers=np.array([e.num_inliers for e in estimates], np.int64),
-            pose=poses,
-            pose_source=sources.astype(str),
-        )
-        return result
-
-    def _geometric_matches(
-        self, data: dict[str, Tensor], pred: dict[str, Tensor], ransac_conf: dict | None
-    ) -> tuple[dict[str, Any], list[geometry.RansacResult]]:
-        """nope.geomatch on every pair of the batch, as `match` output plus pose estimates."""
-        probs = pred["match_probs"].cpu().numpy()
-        ego_mask, mate_mask = data["ego_mask"].cpu().numpy(), data["mate_mask"].cpu().numpy()
-        ego_p, mate_p = data["ego_positions"].cpu().numpy(), data["mate_positions"].cpu().numpy()
-        matches, scores, overlap, estimates = [], [], [], []
-        for k in range(len(probs)):
-            rows, cols = np.flatnonzero(ego_mask[k]), np.flatnonzero(mate_mask[k])
-            if len(rows) == probs.shape[1] and len(cols) == probs.shape[2]:  # no padding
-                pair = ego_p[k], mate_p[k], probs[k]
-            else:
-                pair = ego_p[k, rows], mate_p[k, cols], probs[k][np.ix_(rows, cols)]
-            found = geomatch.geometric_matches(*pair, self.conf.geomatch, ransac_conf)
-            matches.append(np.stack([rows[found.matches[:, 0]], cols[found.matches[:, 1]]], 1))
-            scores.append(found.scores)
-            overlap.append(found.overlap)
-            inliers = np.ones(len(found.matches), bool)
-            estimates.append(
-                geometry.RansacResult(found.pose, inliers, found.overlap, found.num_inliers)
-            )
-        result = matching.pack_matches(matches, scores, probs.shape[1], probs.shape[2])
-        result["overlap"] = np.array(overlap, bool)
-        return result, estimates
-
-    @staticmethod
-    def _ransac_on_matches(
-        data: dict[str, Tensor], result: dict[str, Any], ransac_conf: dict | None
-    ) -> list[geometry.RansacResult]:
-        """The paper's matcher: a RANSAC pose on the thresholded Hungarian matches."""
-        ego_p, mate_p = data["ego_positions"].cpu().numpy(), data["mate_positions"].cpu().numpy()
-        estimates = []
-        for k, pairs in enumerate(result["matches"]):
-            if result["overlap"][k]:
-                src, dst = mate_p[k, pairs[:, 1]], ego_p[k, pairs[:, 0]]
-                est = geometry.ransac_pose(src, dst, result["scores"][k], **(ransac_conf or {}))
-            else:
-                est = geometry.RansacResult(
-                    geometry.IDENTITY_POSE.copy(), np.zeros(0, bool), False, 0
-                )
-            estimates.append(est)
-        return estimates
-
-    @staticmethod
-    def _keep_inliers(result: dict[str, Any], estimates: list) -> None:
-        """Geometric verification: where RANSAC found a consistent rigid motion, matches
-        that disagree with it are look-alikes, not the same object, so they are dropped."""
-        for k, est in enumerate(estimates):
-            if not est.success:
-                continue
-            for dropped in result["matches"][k][~est.inliers]:
-                result["matches0"][k, dropped[0]] = result["matches1"][k, dropped[1]] = -1
-                result["matching_scores0"][k, dropped[0]] = 0.0
-                result["matching_scores1"][k, dropped[1]] = 0.0
-            result["matches"][k] = result["matches"][k][est.inliers]
-            result["scores"][k] = result["scores"][k][est.inliers]
-            result["num_matches"][k] = len(result["matches"][k])

@@ -1,4 +1,5 @@
-"""Training NOPE: seeded, resumable, with per-epoch metrics and an optional graph augmentation.
+"""Training NOPE: seeded, resumable, with per-epoch metrics and an optional graph augmentation;
+then the decision settings tuned on held-out towns for an export (`tune_decisions`).
 
 The augmentation hook is how the codec's quantization noise enters the loop without nope/
 importing codec/: the caller (`v2x train`) passes a function that round-trips the
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -20,7 +20,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from nope import predict
 from nope.batch import collate
+from nope.checkpoint import (
+    checkpoint_state,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
 from nope.dataset import Dataset, PairRecord
 from nope.losses import NOPELoss
 from nope.model import NOPE
@@ -28,12 +35,10 @@ from nope.model import NOPE
 # (pair, rng) -> pair: a transformed copy, e.g. the teammate's graph after the codec
 Augment = Callable[[PairRecord, np.random.Generator], PairRecord]
 
-CHECKPOINT_FORMAT = "nope-v2x-checkpoint"
-
 
 @dataclass
 class TrainConfig:
-    epochs: int = 20  # passes over the training pairs
+    epochs: int = 12  # passes over the training pairs (the shipped model ran with --epochs 11)
     batch_size: int = 32  # pairs per optimizer step
     lr: float = 1e-3  # Adam learning rate (the paper's)
     lr_final_fraction: float = 0.05  # cosine decay to this share of lr by the last epoch
@@ -59,35 +64,6 @@ class EpochLog:
     lr: float
 
 
-def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """Write atomically: a crash mid-save never leaves a truncated checkpoint."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:  # torch raises many types for a bad file
-        raise ValueError(f"checkpoint {path} is unreadable: {error}") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a nope-v2x checkpoint")
-    return state
-
-
-def model_from_checkpoint(state: dict[str, Any]) -> NOPE:
-    model = NOPE(state["model_conf"])
-    weights = {k: v.float() if v.is_floating_point() else v for k, v in state["model"].items()}
-    model.load_state_dict(weights)
-    model.eval()
-    return model
-
-
 def split_validation(pairs: list, count: int) -> tuple[list, list]:
     """The last `count` items (pairs, or their indices; the last town's shard) validate, at
     most a fifth of them; the rest train."""
@@ -110,10 +86,10 @@ def quick_validation(model: NOPE, pairs: list[PairRecord], batch_size: int = 64)
         for chunk in batches(pairs, batch_size, None):
             data = collate(chunk, model.conf.max_nodes)
             pred = model(data)
-            matched = model.match(data, pred)
-            for k, pair in enumerate(chunk):
-                counts.add(matched["matches"][k], pair.correspondences())
-                right += bool(matched["overlap"][k]) == bool(data["overlap"][k])
+            matched = predict.match(model, data, pred["match_probs"])
+            for k, (pair, found) in enumerate(zip(chunk, matched)):
+                counts.add(found.matches, pair.correspondences())
+                right += found.overlap == bool(data["overlap"][k])
                 if pair.overlap and "pose_t" in pred:
                     t = pred["pose_t"][k].numpy()
                     errors.append(float(np.linalg.norm(t - pair.relative_pose[:3])))
@@ -229,18 +205,16 @@ def train(
         )
         history.append(asdict(entry))
         log(json.dumps(asdict(entry)))
-        state = {
-            "format": CHECKPOINT_FORMAT,
-            "model_conf": model.conf.__dict__,
-            "model": model.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "schedule": schedule.state_dict(),
-            "epoch": epoch + 1,
-            "history": history,
-            "train_config": asdict(config),
-            "data": str(data_dir),
+        state = checkpoint_state(
+            model,
+            optimizer=optimizer.state_dict(),
+            schedule=schedule.state_dict(),
+            epoch=epoch + 1,
+            history=history,
+            train_config=asdict(config),
+            data=str(data_dir),
             **(extras or {}),
-        }
+        )
         save_checkpoint(out, state)
         with open(out.with_name(out.name + ".log.jsonl"), "a") as f:
             f.write(json.dumps(asdict(entry)) + "\n")
@@ -272,14 +246,6 @@ def cosine(progress: float, final: float) -> float:
     return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
 
 
-def export(state: dict[str, Any], path: str | Path) -> int:
-    """Write a small inference-only checkpoint (float16 weights, no optimizer); returns bytes."""
-    slim = {k: v for k, v in state.items() if k not in ("optimizer", "schedule")}
-    slim["model"] = {k: v.half() if v.is_floating_point() else v for k, v in state["model"].items()}
-    save_checkpoint(Path(path), slim)
-    return Path(path).stat().st_size
-
-
 def held_out_pairs(data_dir: str | Path, config: TrainConfig) -> list[PairRecord]:
     """The held-out training towns' pairs (the validation pairs of `train`)."""
     dataset = Dataset(data_dir, "train")
@@ -304,7 +270,7 @@ def tune_decisions(state: dict[str, Any], data_dir: str | Path, config: TrainCon
     )
 
     pairs = held_out_pairs(data_dir, config)
-    model = model_from_checkpoint(state)
+    model = model_from_checkpoint(state).compile()  # the sweeps run the high level many times
     sweep = threshold_sweep(model, pairs, thresholds=np.round(np.arange(0.05, 1.0, 0.025), 3))
     best_tau = max(sweep, key=lambda row: row["f1"])
     probs = match_probabilities(model, pairs)

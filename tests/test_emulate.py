@@ -133,20 +133,12 @@ def test_too_many_vehicles_is_an_error(capsys):
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
-    """An untrained NOPE saved in nope.train's checkpoint format."""
+    """An untrained NOPE saved in nope.checkpoint's format."""
+    from nope.checkpoint import checkpoint_state, save_checkpoint
     from nope.model import NOPE
-    from nope.train import CHECKPOINT_FORMAT, save_checkpoint
 
-    model = NOPE()
     path = tmp_path_factory.mktemp("model") / "untrained.pt"
-    save_checkpoint(
-        path,
-        {
-            "format": CHECKPOINT_FORMAT,
-            "model_conf": model.conf.__dict__,
-            "model": model.state_dict(),
-        },
-    )
+    save_checkpoint(path, checkpoint_state(NOPE()))
     return path
 
 

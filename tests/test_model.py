@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from nope import predict
 from nope.batch import canonical_order, canonicalize, collate, collate_graphs
+from nope.checkpoint import checkpoint_state, model_from_checkpoint
 from nope.dataset import PairRecord
 from nope.graph import ObservationGraph
 from nope.losses import NOPELoss, balanced_bce, chordal_loss, dustbin_nll
@@ -14,7 +16,9 @@ from nope.model import NOPE
 from nope.pose import quaternion_from_yaw
 
 D = 384
-SMALL = {"dim": 64, "pose_layers": 1}  # same architecture, narrower: keeps the tests fast
+# the paper's architecture, narrower: keeps the tests fast (the sigmoid head, which these
+# tests were written for; the default is the shipped model's dustbin head)
+SMALL = {"dim": 64, "pose_layers": 1, "head": "sigmoid"}
 
 
 def unit(x: np.ndarray) -> np.ndarray:
@@ -123,7 +127,7 @@ def test_canonical_order_sorts_by_range_and_canonicalize_keeps_truth():
 
 @pytest.mark.parametrize(
     "conf",
-    [{}, {"head": "dustbin"}, {"head": "dustbin", "sinkhorn_iters": 10}],
+    [{"head": "sigmoid"}, {"head": "dustbin"}, {"head": "dustbin", "sinkhorn_iters": 10}],
     ids=["sigmoid", "dual-softmax", "sinkhorn"],
 )
 def test_output_shapes_and_padding_never_changes_a_result(conf):
@@ -210,10 +214,10 @@ def test_empty_and_single_node_graphs_never_crash(head):
     out = model(data)
     for key, value in out.items():
         assert torch.isfinite(value).all(), key
-    result = model.predict(data)
-    assert result["overlap"].tolist()[:4] == [False] * 4
-    assert result["num_matches"][4] <= 1
-    assert (result["pose_source"][:4] == "none").all()
+    result = predict.predict(model, data)
+    assert [pair.overlap for pair in result[:4]] == [False] * 4
+    assert result[4].num_matches <= 1
+    assert all(pair.pose_source == "none" for pair in result[:4])
     alone = model(collate_graphs([empty], [empty]))
     assert alone["scores"].shape == (1, 0, 0) and alone["pose_q"].shape == (1, 4)
     # The losses stay finite, with finite gradients, on a batch holding empty graphs.
@@ -239,12 +243,12 @@ def test_empty_and_single_node_graphs_never_crash(head):
 def test_rejects_unknown_conf_and_oversized_graphs():
     with pytest.raises(ValueError):
         NOPE({"dimension": 3})
-    with pytest.raises(ValueError, match="geomatch"):
-        NOPE({"geomatch": {"alternative": 2}})
+    with pytest.raises(ValueError, match="geomatch"):  # checked when a checkpoint is loaded
+        model_from_checkpoint(checkpoint_state(NOPE({**SMALL, "geomatch": {"alternative": 2}})))
     model = NOPE({**SMALL, "max_nodes": 4}).eval()
     with pytest.raises(ValueError, match="geomatch"):
-        model.update_geomatch({"alternative": 2})
-    settings = model.update_geomatch({"alternatives": 3})
+        predict.update_geomatch(model, {"alternative": 2})
+    settings = predict.update_geomatch(model, {"alternatives": 3})
     assert model.conf.geomatch == {"alternatives": 3}
     assert settings["alternatives"] == 3 and settings["min_inliers"] >= 2  # defaults filled
     with pytest.raises(ValueError):
@@ -356,11 +360,11 @@ def test_training_runs_the_pose_network_on_overlapping_pairs_only():
 
 def matching_f1(model: NOPE, data: dict[str, torch.Tensor]) -> float:
     model.eval()
-    result = model.match(data)
+    matches = [pair.matches for pair in predict.match(model, data)]
     model.train()
     gt = data["gt_assignment"].numpy() > 0.5
-    tp = sum(int(gt[k][p[:, 0], p[:, 1]].sum()) for k, p in enumerate(result["matches"]))
-    predicted = sum(len(p) for p in result["matches"])
+    tp = sum(int(gt[k][p[:, 0], p[:, 1]].sum()) for k, p in enumerate(matches))
+    predicted = sum(len(p) for p in matches)
     return 2 * tp / max(predicted + int(gt.sum()), 1)
 
 
@@ -391,21 +395,21 @@ def test_overfits_a_tiny_synthetic_dataset():
     assert losses["pos"].item() < 0.1 * first["pos"]
     assert losses["rot"].item() < 0.5 * first["rot"]
     model.eval()
-    result = model.predict(data)
+    said = np.array([pair.overlap for pair in predict.predict(model, data)])
     overlap = data["overlap"].numpy()
-    assert (result["overlap"] == overlap).mean() >= 0.9
+    assert (said == overlap).mean() >= 0.9
 
 
 # ---------------------------------------------------------------- the traced high level
 
 
 def high_levels(model: NOPE, data: dict[str, torch.Tensor]):
-    """high_level's (H, assign output) through the trace and eagerly."""
-    model.trace_inference = True
+    """high_level's (H, assign output) through the trace (compiled) and eagerly."""
+    model.compile()
     _, h, pred = model.high_level(data)
     model.trace_inference = False
     _, h_eager, pred_eager = model.high_level(data)
-    model.trace_inference = True
+    model.compile()
     return (h, pred), (h_eager, pred_eager)
 
 
@@ -430,19 +434,22 @@ def test_the_traced_high_level_equals_the_eager_one_bit_for_bit(conf):
         assert torch.equal(h, h_eager)
         for key in pred_eager:
             assert torch.equal(pred[key], pred_eager[key]), key
-    a = model.predict(batches[1])
+    traced = predict.predict(model, batches[1])
     model.trace_inference = False
-    b = model.predict(batches[1])
-    np.testing.assert_array_equal(a["matches0"], b["matches0"])
-    np.testing.assert_array_equal(a["pose"], b["pose"])
+    eager = predict.predict(model, batches[1])
+    for a, b in zip(traced, eager, strict=True):
+        np.testing.assert_array_equal(a.matches, b.matches)
+        np.testing.assert_array_equal(a.pose, b.pose)
 
 
-def test_the_trace_follows_the_parameters_and_stays_out_of_the_state_dict():
+def test_the_trace_is_opt_in_follows_the_parameters_and_stays_out_of_the_state_dict():
     torch.manual_seed(0)
     model = NOPE(SMALL).eval()
     keys = set(model.state_dict())
     data = collate([synthetic_pair(np.random.default_rng(2), 8)])
-    model.high_level(data)  # traces
+    model.high_level(data)
+    assert model._traced() is None  # eager until compile() opts in
+    model.compile().high_level(data)  # traces
     assert set(model.state_dict()) == keys
     other = NOPE(SMALL).state_dict()  # other weights, copied in place
     model.load_state_dict(other)

@@ -6,17 +6,10 @@ import torch
 from helpers import v2x
 
 from nope.batch import collate
+from nope.checkpoint import export, load_checkpoint, model_from_checkpoint, save_checkpoint
 from nope.dataset import Dataset
 from nope.evaluate import GEOMATCH_RULE, GEOMATCH_SEARCH, Decisions, score, tune_verifier
-from nope.train import (
-    TrainConfig,
-    export,
-    load_checkpoint,
-    model_from_checkpoint,
-    save_checkpoint,
-    train,
-    tune_decisions,
-)
+from nope.train import TrainConfig, train, tune_decisions
 from v2x.over_codec import (
     PQ_SUBVECTORS,
     checkpoint_codebooks,
@@ -28,7 +21,7 @@ from v2x.over_codec import (
     received,
 )
 
-TINY = {"dim": 32, "pose_layers": 1, "consensus_steps": 1}
+TINY = {"dim": 32, "pose_layers": 1, "consensus_steps": 1, "head": "sigmoid"}  # was the default
 
 
 @pytest.fixture(scope="module")

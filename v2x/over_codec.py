@@ -149,11 +149,12 @@ def evaluate_checkpoint(
     sweep: bool = True,
 ) -> dict:
     """`v2x evaluate`: packets through the codec first, then the model, then the metrics."""
+    from nope.checkpoint import load_model
     from nope.dataset import Dataset
     from nope.evaluate import nope_decisions, score, threshold_sweep
-    from nope.inference import load_model
 
     model, state = load_model(checkpoint)
+    model.compile()  # the network runs on every pair, batched: traced is faster
     books = checkpoint_codebooks(state)
     if quantizer in CODEBOOK_KEYS and quantizer not in books:
         raise ValueError(
