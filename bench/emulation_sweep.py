@@ -36,39 +36,18 @@ import signal
 import subprocess
 import sys
 import time
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
+
+from v2x.world import WorldConfig
 
 VEHICLES = (2, 4, 8, 16, 32)
 QUICK_VEHICLES = (2, 4)
 FIXED_BUDGET = 16384  # bytes: comfortable for a few vehicles, an overload for many
 RATE_MBPS = 7.2
-DEFAULT_CONNECTED = 24  # WorldConfig().connected_vehicles
-# `v2x emulate` once the lead registers it in v2x/cli.py; the module's own entry until then
-EMULATOR_COMMANDS = (["-m", "v2x", "emulate"], ["-m", "v2x.emulate", "emulate"])
-
-
-@lru_cache(maxsize=1)
-def _find_emulator() -> tuple[str, ...] | None:
-    """The argv prefix that runs the emulator here, or None when it is not available."""
-    for command in EMULATOR_COMMANDS:
-        argv = [sys.executable, *command]
-        try:
-            done = subprocess.run(
-                [*argv, "--help"], capture_output=True, text=True, timeout=60, check=False
-            )
-        except (OSError, subprocess.TimeoutExpired):
-            continue
-        if done.returncode == 0 and "--report" in done.stdout:
-            return tuple(argv)
-    return None
-
-
-def emulator_command() -> list[str] | None:
-    """The argv prefix that runs the emulator here (checked once per process), or None."""
-    found = _find_emulator()
-    return list(found) if found is not None else None
+# The world's default fleet; larger sweeps run on a world config of their own (printed).
+DEFAULT_CONNECTED = WorldConfig().connected_vehicles
+EMULATOR = [sys.executable, "-m", "v2x", "emulate"]
 
 
 def checkpoint_for(args, directory: Path) -> tuple[str, str]:
@@ -228,14 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         vehicles = QUICK_VEHICLES if args.quick else VEHICLES
     if args.duration is None:
         args.duration = 5.0 if args.quick else 10.0
-    command = emulator_command()
-    if command is None:
-        print(
-            "emulation_sweep: the emulator is not available (`python -m v2x emulate --help` "
-            "and `python -m v2x.emulate emulate --help` both failed)",
-            file=sys.stderr,
-        )
-        return 2
+    command = EMULATOR
     out = Path(args.out)
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
@@ -247,6 +219,11 @@ def main(argv: list[str] | None = None) -> int:
         config = runs / "world.json"
         config.write_text(json.dumps({"world": {"connected_vehicles": max(vehicles)}}))
         extra += ["--config", str(config)]
+        print(
+            f"the default world has {DEFAULT_CONNECTED} connected vehicles: the runs use "
+            f"{config} (connected_vehicles {max(vehicles)}); by hand: v2x emulate --config "
+            f"{config} ..."
+        )
     print(
         f"emulator: {' '.join(command[1:])}; {len(vehicles)} vehicle counts x 2 budgets, "
         f"{args.duration:g} s each, shared {RATE_MBPS} Mbit/s; ego model: {description}"

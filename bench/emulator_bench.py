@@ -37,7 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from v2x.emulate import EmulateOptions, emulate
+from v2x.emulator.options import EmulateOptions
+from v2x.emulator.orchestrator import emulate
 
 GROWTH_LIMIT_MS = 50.0
 SKIP_LIMIT = 0.01

@@ -24,7 +24,7 @@ from codec.codebook import (
     register_codebook,
 )
 from codec.decoder import DecodeError, Packet, decode
-from codec.encoder import encode, encoded_size
+from codec.encoder import encode, encoded_size, smallest_packet_size
 from codec.quantizers import (
     CODEBOOK_QUANTIZERS,
     FIDELITY_ORDER,
@@ -53,6 +53,7 @@ __all__ = [
     "decode",
     "encode",
     "encoded_size",
+    "smallest_packet_size",
     "fit_pca_codebook",
     "fit_pq_codebook",
     "load_codebook",

@@ -426,3 +426,16 @@ def encoded_size(
     books = _books(codebook)
     (quantizer,) = _candidates(quantizer, books, nodes.dim)
     return _Planner(nodes, books, send_edges).size(quantizer, nodes.count)
+
+
+def smallest_packet_size(
+    dim: int, codebook: AnyCodebook | Sequence[AnyCodebook] | None = None
+) -> int:
+    """The fewest bytes any packet of `dim`-wide features takes: no nodes, under the most
+    compact quantizer. A budget below it can carry nothing (encode raises ValueError)."""
+    empty = ObservationGraph(
+        np.zeros((0, 3)), np.zeros((0, dim), np.float32), np.zeros(0, np.int64), np.zeros(0)
+    )
+    books = _books(codebook)
+    planner = _Planner(_Nodes(empty), books, send_edges=False)
+    return min(planner.size(q, 0) for q in _candidates(None, books, dim))

@@ -15,6 +15,7 @@ passed as its arrays. Every function is compiled on first use and cached on disk
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -520,3 +521,17 @@ def ransac(src, dst, w, sets, noise_src, noise_dst, chi2, refine_iters, count, p
             if found == count:
                 break
     return found_r[:found], found_t[:found], found_inliers[:found]
+
+
+def cached_on_disk() -> bool | None:
+    """Whether every kernel has an entry in numba's on-disk cache, so that the first call
+    loads it (well under a second) instead of compiling it (about 30 s on 2 cores).
+
+    None when numba's cache layout is not the one known here (it is not a public API).
+    """
+    kernels = [v for v in globals().values() if isinstance(v, numba.core.dispatcher.Dispatcher)]
+    try:
+        indexes = [Path(k._cache._cache_file._index_path) for k in kernels]
+    except AttributeError:
+        return None
+    return all(index.exists() for index in indexes)

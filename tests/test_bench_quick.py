@@ -179,8 +179,6 @@ def test_tau_figure_computed_and_from_metrics(tmp_path, small_dataset, checkpoin
 
 
 def test_emulation_sweep(tmp_path, checkpoint):
-    if emulation_sweep.emulator_command() is None:
-        pytest.skip("the emulator is not available: `python -m v2x emulate --help` fails")
     # one vehicle count and 2 s instead of --quick's 2 and 4 vehicles for 5 s: each run
     # spends most of its time starting processes, and the file must stay under 90 s
     argv = ["--out", str(tmp_path), "--quick", "--vehicles", "2", "--duration", "2"]

@@ -185,6 +185,10 @@ def test_garbage_payloads_are_forwarded_and_counted(start_channel):
     events = harness.events()
     assert events[0]["event"] == "start" and events[-1]["event"] == "stats"
     assert sum(e["event"] == "offered" for e in events) == len(payloads) + 1
+    # One log format for every process: run seconds (here since the channel started).
+    assert all(e["proc"] == "channel" and 0 <= e["t"] < 60 for e in events)
+    for e in (e for e in events if e["event"] == "delivered"):
+        assert e["arrival"] <= e["departure"] <= e["delivered"] <= e["published"] == e["t"]
 
 
 def test_delay_and_loss_through_the_channel(start_channel):

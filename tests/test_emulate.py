@@ -1,6 +1,6 @@
 """The emulator: ground-truth plumbing, the report, and whole runs as real processes.
 
-The runs start `python -m v2x.emulate emulate ...` in a process group of its own, so a test
+The runs start `python -m v2x emulate ...` in a process group of its own, so a test
 can send Ctrl-C to it as a terminal would (to the whole group), and can check afterwards
 that no process of the run is left.
 """
@@ -23,8 +23,10 @@ import pytest
 
 import codec
 from nope.graph import ObservationGraph
+from v2x.cli import main
 from v2x.ego import ground_truth, snapshot
-from v2x.emulate import EmulateOptions, Report, main, max_window_bytes, parts_dir_for
+from v2x.emulator.options import EmulateOptions
+from v2x.emulator.report import Report, max_window_bytes, parts_dir_for
 from v2x.shaper import DEFAULT_DEPTH_BYTES, on_air_size
 from v2x.transport import free_endpoint, open_session, run_router
 from v2x.world import World
@@ -143,12 +145,12 @@ def checkpoint(tmp_path_factory) -> Path:
 
 
 class Run:
-    """`python -m v2x.emulate emulate ...` in its own process group."""
+    """`python -m v2x emulate ...` in its own process group."""
 
     def __init__(self, tmp_path: Path, flags: list[str]):
         self.report_path = tmp_path / "report.json"
         self.events_path = tmp_path / "events.jsonl"
-        argv = [sys.executable, "-m", "v2x.emulate", "emulate", *flags]
+        argv = [sys.executable, "-m", "v2x", "emulate", *flags]
         argv += ["--report", str(self.report_path), "--events", str(self.events_path)]
         self.process = subprocess.Popen(
             argv,

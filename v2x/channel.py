@@ -5,35 +5,39 @@
 Zenoh calls the subscriber callback on its own threads, so the callback only timestamps the
 sample and puts it on a thread-safe queue; one shaping loop owns the Shaper, sleeps until
 the next departure, delivery or arrival, and publishes each packet unchanged (payload,
-encoding, attachment) at its delivery time. Times are time.monotonic(), which on Linux is
-one clock for every process on the machine, so event logs of different processes compare.
+encoding, attachment) at its delivery time. The shaper runs on time.monotonic(); the event
+log (`v2x.runtime.EventLog`) gives every time in run seconds, like every other process's.
+A channel run on its own (tests, benchmarks) starts its run clock when it starts.
 
-The event log is JSON lines, one event per line and flushed per line, so a run that is
-killed still leaves every event up to then:
+The events, one JSON line each, flushed per line, so a run that is killed still leaves
+every event up to then ("t" is the run time at which the event happened):
 
-    {"event": "start", "run", "config", "monotonic", "wall"}
+    {"event": "start", "run", "config"}
     {"event": "offered", "id", "sender", "bytes", "t"}
     {"event": "dropped", "reason": "queue", "id", "sender", "bytes", "t"}
-    {"event": "dropped", "reason": "loss", "id", "sender", "bytes", "arrival", "departure"}
+    {"event": "dropped", "reason": "loss", "id", "sender", "bytes", "arrival", "departure", "t"}
     {"event": "delivered", "id", "sender", "bytes", "arrival", "departure", "delivered",
-     "published"}
+     "published", "t"}
     {"event": "stats", ...the dict run_channel returns}
+
+Samples that arrive before the run's epoch is known are not part of the run: they are
+counted in `ignored_samples`, with deletes and stray keys.
 """
 
 from __future__ import annotations
 
 import heapq
-import json
 import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import zenoh
 
+from v2x.runtime import EventLog, RunClock
 from v2x.shaper import Departure, Shaper, ShaperConfig
 from v2x.transport import (
     CHANNEL_ID,
@@ -46,75 +50,6 @@ from v2x.transport import (
 
 POLL_S = 0.05  # longest sleep, so a stop request is noticed within 50 ms
 MAX_BATCH = 256  # arrivals taken in one go before departures are looked at again
-
-EventSink = Callable[[dict[str, Any]], None]
-
-
-class EventLog:
-    """Events as JSON lines in a file (one flush per line) and/or dicts to a callback.
-
-    Offered and delivered events are written with f-strings: json.dumps spends most of its
-    time on floats, and at 10,000 packets/s that was 40 % of the channel's work. The lines
-    are the JSON that json.dumps would write (floats as repr, names through json.dumps).
-    """
-
-    def __init__(self, path: str | Path | None = None, callback: EventSink | None = None):
-        self.file: IO[str] | None = None
-        if path is not None:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            self.file = open(path, "w", buffering=1)  # line-buffered: one flush per line
-        self.callback = callback
-        self.names: dict[str, str] = {}  # sender -> its JSON string, computed once
-
-    def event(self, event: dict[str, Any]) -> None:
-        if self.file is not None:
-            self.file.write(json.dumps(event) + "\n")
-        if self.callback is not None:
-            self.callback(event)
-
-    def _name(self, sender: str) -> str:
-        name = self.names.get(sender)
-        if name is None:
-            name = self.names[sender] = json.dumps(sender)
-        return name
-
-    def offered(self, packet_id: int, sender: str, size: int, t: float) -> None:
-        if self.file is not None:
-            self.file.write(
-                f'{{"event": "offered", "id": {packet_id}, "sender": {self._name(sender)}, '
-                f'"bytes": {size}, "t": {t!r}}}\n'
-            )
-        if self.callback is not None:
-            self.callback(
-                {"event": "offered", "id": packet_id, "sender": sender, "bytes": size, "t": t}
-            )
-
-    def delivered(self, departure: Departure, published: float) -> None:
-        d = departure
-        if self.file is not None:
-            self.file.write(
-                f'{{"event": "delivered", "id": {d.packet_id}, '
-                f'"sender": {self._name(d.sender)}, "bytes": {d.size_bytes}, '
-                f'"arrival": {d.arrival_time!r}, "departure": {d.departure_time!r}, '
-                f'"delivered": {d.delivered_time!r}, "published": {published!r}}}\n'
-            )
-        if self.callback is not None:
-            self.callback(
-                {
-                    "event": "delivered",
-                    "id": d.packet_id,
-                    "sender": d.sender,
-                    "bytes": d.size_bytes,
-                    "arrival": d.arrival_time,
-                    "departure": d.departure_time,
-                    "delivered": d.delivered_time,
-                    "published": published,
-                }
-            )
-
-    def close(self) -> None:
-        if self.file is not None:
-            self.file.close()
 
 
 @dataclass(slots=True)
@@ -203,56 +138,57 @@ class Channel:
 
     def _offer(self, arrival: _Arrival) -> None:
         sample = arrival.sample
-        if sample.kind != zenoh.SampleKind.PUT or not arrival.key.startswith(self.tx_prefix):
-            self.ignored_samples += 1  # a delete has no payload to carry
+        if (
+            sample.kind != zenoh.SampleKind.PUT  # a delete has no payload to carry
+            or not arrival.key.startswith(self.tx_prefix)
+            or self.log.clock is None  # the run has not begun
+        ):
+            self.ignored_samples += 1
             return
         sender = arrival.key[len(self.tx_prefix) :]
         now = self._shaper_time(arrival.time)
         packet_id = self.next_id
         self.next_id += 1
         size = len(sample.payload)
-        self.log.offered(packet_id, sender, size, now)
+        run_time = self.log.run_time
+        self.log.event("offered", id=packet_id, sender=sender, bytes=size, t=run_time(now))
         admission = self.shaper.offer(packet_id, sender, size, now)
         for drop in admission.evicted:
             del self.held[drop.packet_id]
             self.log.event(
-                {
-                    "event": "dropped",
-                    "reason": drop.reason,
-                    "id": drop.packet_id,
-                    "sender": drop.sender,
-                    "bytes": drop.size_bytes,
-                    "t": drop.time,
-                }
+                "dropped",
+                reason=drop.reason,
+                id=drop.packet_id,
+                sender=drop.sender,
+                bytes=drop.size_bytes,
+                t=run_time(drop.time),
             )
         if admission.accepted:
             self.held[packet_id] = _Held(sender, self.rx_prefix + sender, sample)
         else:
             self.log.event(
-                {
-                    "event": "dropped",
-                    "reason": admission.reason,
-                    "id": packet_id,
-                    "sender": sender,
-                    "bytes": size,
-                    "t": now,
-                }
+                "dropped",
+                reason=admission.reason,
+                id=packet_id,
+                sender=sender,
+                bytes=size,
+                t=run_time(now),
             )
 
     def _collect(self) -> None:
         for departure in self.shaper.departures(self._shaper_time(self.clock())):
             if departure.lost:
                 del self.held[departure.packet_id]
+                run_time = self.log.run_time
                 self.log.event(
-                    {
-                        "event": "dropped",
-                        "reason": "loss",
-                        "id": departure.packet_id,
-                        "sender": departure.sender,
-                        "bytes": departure.size_bytes,
-                        "arrival": departure.arrival_time,
-                        "departure": departure.departure_time,
-                    }
+                    "dropped",
+                    reason="loss",
+                    id=departure.packet_id,
+                    sender=departure.sender,
+                    bytes=departure.size_bytes,
+                    arrival=run_time(departure.arrival_time),
+                    departure=run_time(departure.departure_time),
+                    t=run_time(departure.departure_time),
                 )
             else:
                 heapq.heappush(self.due, (departure.delivered_time, departure.seq, departure))
@@ -276,8 +212,22 @@ class Channel:
             counts = self.published.setdefault(held.sender, [0, 0])
             counts[0] += 1
             counts[1] += departure.size_bytes
-            self.log.delivered(departure, published)
+            self._log_delivered(departure, published)
             now = published
+
+    def _log_delivered(self, departure: Departure, published: float) -> None:
+        run_time = self.log.run_time
+        self.log.event(
+            "delivered",
+            id=departure.packet_id,
+            sender=departure.sender,
+            bytes=departure.size_bytes,
+            arrival=run_time(departure.arrival_time),
+            departure=run_time(departure.departure_time),
+            delivered=run_time(departure.delivered_time),
+            published=run_time(published),
+            t=run_time(published),
+        )
 
     def stats(self) -> dict[str, Any]:
         """Counters so far. delivered_* count packets actually republished."""
@@ -321,8 +271,7 @@ def run_channel(
     connect: Sequence[str],
     stop_event: StopEvent,
     *,
-    event_log: str | Path | None = None,
-    on_event: EventSink | None = None,
+    event_log: EventLog | str | Path | None = None,
     mode: str = "client",
     listen: Sequence[str] = (),
     ready: threading.Event | None = None,
@@ -330,22 +279,20 @@ def run_channel(
     """Run the channel of run `run_id` until stop_event is set; return its final stats.
 
     Connects to the router at `connect` (or serves as one: mode="router", listen=[...]).
-    Events go to `event_log` (JSON lines) and/or `on_event`; `ready` is set, and the
-    liveliness token v2x/<run>/alive/channel declared, once the subscriber is in place.
+    event_log: the emulator's `EventLog` of this process (its run clock starts at the
+    run's epoch), or a path for a log of a channel run on its own (its run clock starts
+    now). `ready` is set, and the liveliness token v2x/<run>/alive/channel declared, once
+    the subscriber is in place.
     """
-    log = EventLog(event_log, on_event)
+    if isinstance(event_log, EventLog):
+        log = event_log
+    else:
+        log = EventLog(event_log, "channel")
+        log.clock = RunClock.from_epoch(time.time())
     session = open_session(mode, listen=listen, connect=connect)
     try:
         channel = Channel(run_id, config, session, log)
-        log.event(
-            {
-                "event": "start",
-                "run": run_id,
-                "config": config.to_dict(),
-                "monotonic": time.monotonic(),
-                "wall": time.time(),
-            }
-        )
+        log.event("start", run=run_id, config=config.to_dict())
         subscriber = session.declare_subscriber(tx_all(run_id), channel.on_sample)
         token = session.liveliness().declare_token(alive_key(run_id, CHANNEL_ID))
         if ready is not None:
@@ -357,7 +304,7 @@ def run_channel(
             token.undeclare()
             subscriber.undeclare()
             stats = channel.stats()
-            log.event({"event": "stats", **stats})
+            log.event("stats", **stats)
         return stats
     finally:
         session.close()

@@ -6,12 +6,26 @@ import argparse
 import json
 import os
 import runpy
+import signal
+import socket
 import sys
+import threading
 from collections.abc import Callable
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from v2x.emulate import positive_int
-from v2x.emulate import register as register_emulator
+from v2x.cli_args import (
+    budget,
+    count,
+    positive_float,
+    positive_int,
+    probability,
+    run_id,
+)
+from v2x.emulator.options import EmulateOptions
+from v2x.outputs import OutputError, check_directory, check_file, write_text
+from v2x.shaper import DROP_POLICIES, MODES
+from v2x.transport import DEFAULT_ENDPOINT
 
 # bench/ modules behind `v2x bench NAME`; run by name so no package imports bench/
 BENCHMARKS = {
@@ -40,6 +54,18 @@ class CommandError(Exception):
     """An error the user can fix; printed without a traceback, exit status 2."""
 
 
+def warn(command: str, message: str) -> None:
+    """A one-line warning for something the user may not have meant; the command goes on."""
+    print(f"v2x {command}: warning: {message}", file=sys.stderr, flush=True)
+
+
+def package_version() -> str:
+    try:
+        return version("nope-v2x")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def cmd_dataset(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -47,6 +73,10 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from v2x.world import DatasetConfig
 
     config = DatasetConfig.load(args.config) if args.config else DatasetConfig()
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: exists and is not a directory")
+    check_directory(out.parent, f"--out {out}")
     with tqdm(total=args.pairs, unit="pair", desc="dataset", disable=args.quiet) as bar:
         path = generate(
             config,
@@ -95,7 +125,8 @@ def _model_on_pair(dataset, k: int, checkpoint: str):
     import torch
 
     from nope.batch import collate_graphs
-    from nope.inference import load_model
+    from nope.checkpoint import load_model
+    from nope.predict import predict
 
     try:
         pair = dataset[k]
@@ -103,33 +134,36 @@ def _model_on_pair(dataset, k: int, checkpoint: str):
     except (IndexError, FileNotFoundError, ValueError) as error:
         raise CommandError(str(error)) from None
     data = collate_graphs([pair.ego], [pair.mate], model.conf.max_nodes)
-    with torch.inference_mode():
-        out = model.predict(data)
-    matches, pose = out["matches"][0], out["pose"][0]
-    estimate = pose if bool(out["overlap"][0]) and np.isfinite(pose).all() else None
+    with torch.inference_mode():  # eager: for one pair, tracing (model.compile()) costs more
+        (out,) = predict(model, data)
+    matches = out.matches
+    estimate = out.pose if out.overlap and np.isfinite(out.pose).all() else None
     truth = {tuple(m) for m in pair.correspondences().tolist()}
     right = sum(tuple(m) in truth for m in matches.tolist())
     line = (
         f"model: {len(matches)} matches ({right} correct of {len(truth)} true), overlap "
-        f"{bool(out['overlap'][0])} (truth {pair.overlap}), pose {out['pose_source'][0]}"
+        f"{out.overlap} (truth {pair.overlap}), pose {out.pose_source}"
     )
     if estimate is not None and pair.overlap:
         error = float(np.linalg.norm(estimate[:3] - pair.relative_pose[:3]))
         line += f", position error {error:.2f} m"
     print(line)
-    return matches, estimate
+    return matches, estimate, out.overlap
 
 
 def cmd_show(args: argparse.Namespace) -> int:
     from nope.dataset import Dataset
-    from v2x.figures import pair_figure, write_png
+    from v2x.figures import SUPPORTED_EXTENSIONS, pair_figure, write_png
 
+    check_file(args.out, f"--out {args.out}", SUPPORTED_EXTENSIONS)
     dataset = Dataset(args.dataset, args.split)
-    matches = estimate = None
+    matches = estimate = overlap = None
     if args.checkpoint:
-        matches, estimate = _model_on_pair(dataset, args.pair, args.checkpoint)
+        matches, estimate, overlap = _model_on_pair(dataset, args.pair, args.checkpoint)
     try:
-        image = pair_figure(dataset, args.pair, matches=matches, estimate=estimate)
+        image = pair_figure(
+            dataset, args.pair, matches=matches, estimate=estimate, model_overlap=overlap
+        )
     except IndexError as error:
         raise CommandError(str(error)) from None
     write_png(args.out, image)
@@ -138,22 +172,40 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from nope.checkpoint import export
     from nope.dataset import Dataset
-    from nope.train import TrainConfig, export, train, tune_decisions
+    from nope.model import NOPE
+    from nope.train import TrainConfig, train, tune_decisions
     from v2x.over_codec import CODEBOOK_KEYS, codebook_extras, codebook_from_state, training_augment
 
+    # The flags left out take nope's defaults (TrainConfig, NOPE.default_conf), read here
+    # rather than in build_parser so that every other command starts without torch.
     config = TrainConfig(
-        epochs=args.epochs,
-        batch_size=args.batch_size,
+        epochs=args.epochs or TrainConfig.epochs,
+        batch_size=args.batch_size or TrainConfig.batch_size,
         seed=args.seed,
         max_pairs=args.max_pairs,
         threads=args.threads,
         time_limit_s=args.time_limit * 60 if args.time_limit else None,
-        model={"dim": args.dim, "head": args.head},
+        model={
+            "dim": args.dim or NOPE.default_conf["dim"],
+            "head": args.head or NOPE.default_conf["head"],
+        },
     )
+    check_file(args.out, f"--out {args.out}")
+    check_file(f"{args.out}.log.jsonl", f"--out {args.out}")
+    if args.export:
+        check_file(args.export, f"--export {args.export}")
     extras, augment = {}, None
     if not args.no_codec:  # training noise uses the PCA one; both ship with the model
-        extras = codebook_extras(Dataset(args.data, "train"))
+        train_split = Dataset(args.data, "train")
+        try:
+            extras = codebook_extras(train_split)
+        except ValueError as error:
+            raise CommandError(
+                f"{args.data}: cannot fit the codec's codebooks on its {len(train_split)} "
+                f"training pairs ({error}); generate more pairs or pass --no-codec"
+            ) from None
         augment = training_augment(codebook_from_state(extras[CODEBOOK_KEYS["pca"]]))
     try:
         state = train(args.data, args.out, config, augment=augment, extras=extras)
@@ -179,18 +231,29 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from nope.dataset import read_meta
     from nope.evaluate import HEADLINE_METRICS
     from v2x.over_codec import evaluate_checkpoint
 
+    out = check_file(args.json, f"--json {args.json}")
+    if not read_meta(Path(args.data))["splits"].get(args.split, {}).get("pairs"):
+        raise CommandError(f"{args.data} has no {args.split} pairs to evaluate")
+    if args.budget is not None:
+        import codec
+        from nope.dataset import Dataset
+
+        smallest = codec.smallest_packet_size(Dataset(args.data, args.split).feature_dim)
+        if args.budget < smallest:
+            raise CommandError(
+                f"--budget {args.budget} is below the smallest packet ({smallest} bytes)"
+            )
     try:
         result = evaluate_checkpoint(
             args.data, args.checkpoint, args.split, args.budget, args.quantizer, args.max_pairs
         )
     except (FileNotFoundError, ValueError) as error:
         raise CommandError(str(error)) from None
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
+    written = write_text(out, json.dumps(result, indent=2))
     keys = ("pairs", *HEADLINE_METRICS, "packet_bytes_mean", "pairs_per_s")
     for key in keys:
         print(
@@ -204,7 +267,104 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"  {source + ' pose':22s} rate {r['pose_rate']:.3f}  pe median "
             f"{r['pe_median_m']:.2f} m  re median {r['re_median_deg']:.2f} deg"
         )
-    print(f"wrote {out}")
+    print(f"wrote {written}")
+    return 0
+
+
+def _listening(endpoint: str, timeout: float) -> bool:
+    """True once something accepts TCP connections at a tcp/<host>:<port> endpoint; True
+    for other protocols, which only Zenoh itself can check."""
+    if not endpoint.startswith("tcp/"):
+        return True
+    host, _, port = endpoint[len("tcp/") :].split("?")[0].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    import codec
+    from v2x.emulator.orchestrator import emulate
+    from v2x.world import DatasetConfig, WorldConfig
+
+    world = DatasetConfig.load(args.config).world if args.config else WorldConfig()
+    last = args.first_vehicle + args.vehicles
+    if last > world.connected_vehicles or args.egos > world.connected_vehicles:
+        raise CommandError(
+            f"the world has {world.connected_vehicles} connected vehicles "
+            f"(0..{world.connected_vehicles - 1}); asked for vehicles up to {last - 1} and "
+            f"{args.egos} egos. For more, pass --config with a world of more "
+            '"connected_vehicles" (examples/world.json shows the keys)'
+        )
+    smallest = codec.smallest_packet_size(world.feature_dim)
+    if args.budget is not None and args.budget < smallest:
+        raise CommandError(
+            f"--budget {args.budget} is below the smallest packet ({smallest} bytes): no "
+            "vehicle could send anything"
+        )
+    for endpoint in args.connect or []:
+        if not _listening(endpoint, 2.0):
+            raise CommandError(
+                f"--connect {endpoint}: nothing accepts connections there; start "
+                f"`v2x router --listen {endpoint}` first"
+            )
+    if args.egos and args.vehicles + args.first_vehicle <= 1 and not args.connect:
+        warn("emulate", "a lone ego: with no teammate vehicle there are no pairs to score")
+    if args.report:
+        check_file(args.report, f"--report {args.report}")
+    if args.events:
+        check_file(args.events, f"--events {args.events}")
+        check_directory(f"{args.events}.parts", f"--events {args.events}")
+    options = EmulateOptions(
+        vehicles=args.vehicles,
+        first_vehicle=args.first_vehicle,
+        egos=args.egos,
+        duration_s=args.duration,
+        rate_bps=args.rate_mbps * 1e6,
+        budget=args.budget,
+        mode=args.mode,
+        drop_policy=args.drop_policy,
+        loss=args.loss,
+        queue_limit_bytes=args.queue_kb * 1024,
+        seed=args.seed,
+        checkpoint=args.checkpoint,
+        alternatives=args.alternatives,
+        connect=args.connect or [],
+        run=args.run_id,
+        epoch=args.epoch,
+        channel=not args.no_channel,
+        world_config=args.config,
+        report_path=args.report,
+        events_path=args.events,
+        grace_s=args.grace,
+        progress=not args.quiet,
+    )
+    _, status = emulate(options, printer=lambda line: print(line, flush=True))
+    return status
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from v2x.transport import run_router, zenoh_error_text
+
+    listen = args.listen or [DEFAULT_ENDPOINT]
+    stop = threading.Event()
+    # Ctrl-C, or SIGTERM from a service manager: both close the session cleanly.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+    def listening() -> None:
+        print(f"v2x router: listening on {', '.join(listen)}; Ctrl-C to stop", flush=True)
+
+    try:
+        run_router(listen, stop, on_listening=listening)
+    except zenoh.ZError as error:  # a malformed endpoint, an address in use or not ours
+        message = f"cannot listen on {', '.join(listen)}: {zenoh_error_text(error)}"
+        raise CommandError(message) from None
+    print("v2x router: stopped", flush=True)
     return 0
 
 
@@ -219,6 +379,8 @@ def bench_argv(args: argparse.Namespace) -> list[str]:
 def cmd_bench(args: argparse.Namespace) -> int:
     module = BENCHMARKS[args.name]
     argv = bench_argv(args)
+    out = argv[len(argv) - 1 - argv[::-1].index("--out") + 1]  # the last --out wins
+    check_directory(out, f"--out {out}")
     saved = sys.argv
     sys.argv = [module] + argv
     try:
@@ -234,6 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="v2x", description="Bandwidth-constrained V2X emulator with NOPE pose estimation."
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("dataset", help="generate a dataset of observation pairs")
@@ -245,7 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="JSON file overriding the default world and sampling")
     p.add_argument(
         "--workers",
-        type=int,
+        type=positive_int,
         default=os.cpu_count() or 1,
         help="processes building towns (default: all cores)",
     )
@@ -276,15 +439,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train NOPE on a dataset's train split (resumable)")
     p.add_argument("--data", required=True, help="dataset directory")
     p.add_argument("--out", required=True, help="checkpoint file; resumes if it exists")
-    p.add_argument("--epochs", type=positive_int, default=12)
-    p.add_argument("--batch-size", type=positive_int, default=32)
+    p.add_argument("--epochs", type=positive_int, help="default: TrainConfig's, 12")
+    p.add_argument("--batch-size", type=positive_int, help="default: TrainConfig's, 32")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dim", type=positive_int, default=128, help="embedding width d")
+    p.add_argument(
+        "--dim", type=positive_int, help="embedding width d (default: NOPE.default_conf's, 128)"
+    )
     p.add_argument(
         "--head",
         choices=["dustbin", "sigmoid"],
-        default="dustbin",
-        help="assignment head: dual softmax with a dustbin, or independent sigmoids",
+        help="assignment head: dual softmax with a dustbin (NOPE.default_conf's), or "
+        "independent sigmoids",
     )
     p.add_argument("--max-pairs", type=positive_int, help="train on the first pairs only")
     p.add_argument("--time-limit", type=float, help="minutes; stop after the epoch past it")
@@ -315,7 +480,87 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
     p.set_defaults(run=cmd_evaluate)
 
-    register_emulator(sub)  # `emulate` and `router`
+    p = sub.add_parser("emulate", help="run vehicles, the channel and egos as processes over Zenoh")
+    defaults = EmulateOptions()
+    p.add_argument(
+        "--vehicles", type=positive_int, default=defaults.vehicles, help="vehicle processes"
+    )
+    p.add_argument(
+        "--first-vehicle",
+        type=count,
+        default=defaults.first_vehicle,
+        help="id of the first vehicle (multi-host runs)",
+    )
+    p.add_argument(
+        "--egos", type=count, default=defaults.egos, help="ego processes; ego k is vehicle k"
+    )
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=defaults.duration_s,
+        help="seconds of run (default %(default)s)",
+    )
+    p.add_argument(
+        "--rate-mbps",
+        type=positive_float,
+        default=defaults.rate_bps / 1e6,
+        help="radio rate, Mbit/s (default %(default)s)",
+    )
+    p.add_argument(
+        "--budget",
+        type=budget,
+        default=defaults.budget,
+        metavar="BYTES|auto",
+        help="bytes per packet (default auto: the channel's share per vehicle)",
+    )
+    p.add_argument("--mode", choices=MODES, default=defaults.mode)
+    p.add_argument("--drop-policy", choices=DROP_POLICIES, default=defaults.drop_policy)
+    p.add_argument(
+        "--loss", type=probability, default=defaults.loss, help="packet loss probability"
+    )
+    p.add_argument(
+        "--queue-kb",
+        type=positive_int,
+        default=defaults.queue_limit_bytes // 1024,
+        help="channel queue limit, KiB (1024 B; default %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=defaults.seed, help="world seed")
+    p.add_argument("--config", help="world configuration JSON (as for `v2x dataset --config`)")
+    p.add_argument("--checkpoint", help="NOPE checkpoint (default: the shipped model)")
+    p.add_argument(
+        "--alternatives",
+        type=positive_int,
+        help="alternative poses of the ego's geometric matcher (default: the model's, 5 for "
+        "the shipped one); 1 runs about twice as fast",
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="join this router instead of starting one (repeatable)",
+    )
+    # dest run_id: `run` is the command's function (set_defaults below)
+    p.add_argument(
+        "--run", dest="run_id", type=run_id, help="run id (the same on every host of one run)"
+    )
+    p.add_argument("--epoch", type=float, help="wall-clock time of step 0 (multi-host runs)")
+    p.add_argument("--no-channel", action="store_true", help="another host runs the channel")
+    p.add_argument(
+        "--grace",
+        type=positive_float,
+        default=defaults.grace_s,
+        help="egos listen this long more, s (default %(default)s)",
+    )
+    p.add_argument("--report", help="write the report here (JSON)")
+    p.add_argument("--events", help="write the merged event log here (JSON lines)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(run=cmd_emulate)
+
+    p = sub.add_parser("router", help="run a Zenoh router for multi-host runs")
+    p.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}"
+    )
+    p.set_defaults(run=cmd_router)
 
     p = sub.add_parser("bench", help="run a benchmark from bench/")
     p.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
@@ -334,12 +579,17 @@ def main(argv: list[str] | None = None) -> int:
     run: Callable[[argparse.Namespace], int] = args.run
     try:
         return run(args)
-    except (CommandError, ConfigError, DatasetError) as error:
+    except (CommandError, ConfigError, DatasetError, OutputError) as error:
         print(f"v2x {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"v2x {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`v2x stats d | head -1`): nothing left to say, and Python
+        # must not complain again while flushing stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

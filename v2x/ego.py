@@ -6,7 +6,7 @@
 The ego is connected vehicle k. It steps its own copy of the world in lockstep with real
 time (the vehicles' schedule) and keeps, for the last `history_steps` steps, its own
 observation and a frozen snapshot of the world (`snapshot`). A packet says when it was
-captured (`v2x.vehicle.step_of`), so the ego pairs it with its own observation of that same
+captured (`v2x.runtime.step_of`), so the ego pairs it with its own observation of that same
 step, and the snapshot of that step gives the ground truth:
 
 - the teammate's true object ids come from `snapshot.detect(teammate)`, the same seeded
@@ -39,10 +39,8 @@ from __future__ import annotations
 
 import copy
 import math
-import multiprocessing as mp
 import os
 import queue
-import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -53,11 +51,10 @@ import zenoh
 
 from codec import DecodeError, Packet, decode
 from nope.geometry import rotation_error_deg, translation_error
-from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
-from v2x.transport import alive_all, open_session, rx_all, vehicle_of
-from v2x.vehicle import (
+from v2x.inference_worker import InferenceWorker, WorkerError
+from v2x.runtime import (
     Control,
     EventLog,
     RunClock,
@@ -68,6 +65,7 @@ from v2x.vehicle import (
     step_of,
     wait_for_go,
 )
+from v2x.transport import alive_all, open_session, rx_all, vehicle_of
 from v2x.world import Observation, World, WorldConfig
 
 WORKER_START_TIMEOUT_S = 120.0  # loading torch and the model, on a busy machine
@@ -188,166 +186,6 @@ class EgoStats:
             "ticks_skipped": self.ticks_skipped,
             "f1": self.counts.f1,
         }
-
-
-# ------------------------------------------------------------------ the inference worker
-
-
-class WorkerError(RuntimeError):
-    """The inference worker could not start, or died."""
-
-
-class InferenceWorker:
-    """NOPE in a process of its own, at a lower priority, fed batches through a pipe.
-
-    submit() hands a batch of (ego graph, teammate graph) pairs to a sending thread and
-    returns at once; result() returns the predictions once they are back (None until then),
-    so the ego's loop never waits for the worker. (A batch is up to a megabyte of graphs
-    and a pipe holds 64 KB: a send from the loop itself blocked it for seconds while the
-    worker, starved of CPU, read the rest.) Requests and results have a pipe each. The
-    process stops when told (close), when its pipe closes, or when its parent is gone.
-    """
-
-    def __init__(
-        self,
-        checkpoint: str | None,
-        threads: int,
-        nice: int,
-        warmup: ObservationGraph,
-        geomatch: dict[str, Any] | None = None,
-    ):
-        ctx = mp.get_context("spawn")
-        requests_in, self.requests = ctx.Pipe(duplex=False)
-        self.results, results_out = ctx.Pipe(duplex=False)
-        self.process = ctx.Process(
-            target=inference_main,
-            args=(requests_in, results_out, checkpoint, threads, nice, warmup, geomatch or {}),
-        )
-        self.process.start()
-        requests_in.close()  # only the worker holds these ends: its death closes the pipes
-        results_out.close()
-        self.outbox: queue.SimpleQueue[tuple | None] = queue.SimpleQueue()
-        self.send_error: str | None = None
-        self.sender = threading.Thread(target=self._send_loop, daemon=True)
-        self.sender.start()
-        self.input_dim = self.max_nodes = 0
-        self.cpu_at_ready = self.cpu_at_stop = 0.0
-
-    def _send_loop(self) -> None:
-        while True:
-            item = self.outbox.get()
-            try:
-                self.requests.send(item)
-            except OSError as error:
-                self.send_error = str(error)
-                return
-            if item is None:
-                return
-
-    def wait_ready(self, timeout: float) -> None:
-        if not self.results.poll(timeout):
-            raise WorkerError(f"the inference worker did not start within {timeout:.0f} s")
-        try:
-            message = self.results.recv()
-        except EOFError:
-            raise WorkerError("the inference worker died while starting") from None
-        if message[0] == "error":
-            raise WorkerError(message[1])
-        _, self.input_dim, self.max_nodes, self.cpu_at_ready = message
-
-    def submit(self, egos: list[ObservationGraph], mates: list[ObservationGraph]) -> None:
-        if self.send_error is not None:
-            raise WorkerError(f"the inference worker is gone: {self.send_error}")
-        self.outbox.put((egos, mates))
-
-    def result(self) -> dict[str, Any] | None:
-        try:
-            return self.results.recv() if self.results.poll() else None
-        except EOFError:
-            raise WorkerError("the inference worker died") from None
-
-    def close(self) -> None:
-        self.outbox.put(None)
-        self.sender.join(5.0)
-        try:
-            deadline = time.monotonic() + 5.0
-            while self.results.poll(max(0.0, deadline - time.monotonic())):
-                message = self.results.recv()  # a batch's answer may still be on its way
-                if isinstance(message, tuple) and message[0] == "stopped":
-                    self.cpu_at_stop = message[1]
-                    break
-        except (OSError, EOFError):
-            pass
-        self.process.join(5.0)
-        if self.process.is_alive():
-            self.process.kill()
-            self.process.join(2.0)
-        self.requests.close()
-        self.results.close()
-
-    @property
-    def cpu_s(self) -> float:
-        """CPU seconds the worker spent from its ready message to its stop."""
-        return max(0.0, self.cpu_at_stop - self.cpu_at_ready)
-
-
-def inference_main(
-    requests: Any,
-    results: Any,
-    checkpoint: str | None,
-    threads: int,
-    nice: int,
-    warmup: ObservationGraph,
-    geomatch: dict[str, Any],
-) -> None:
-    """Body of the inference worker process."""
-    parent = child_setup()
-    os.nice(nice)
-    try:
-        import torch
-
-        from nope.batch import collate_graphs
-        from nope.inference import load_model
-
-        torch.set_num_threads(threads)
-        model, _ = load_model(checkpoint)
-        model.update_geomatch(geomatch)
-        max_nodes = model.conf.max_nodes
-
-        def predict(egos: list[ObservationGraph], mates: list[ObservationGraph]) -> dict:
-            with torch.inference_mode():
-                return model.predict(collate_graphs(egos, mates, max_nodes))
-
-        # torch's first call initializes for up to seconds: do it before the run starts.
-        predict([warmup], [warmup])
-        results.send(("ready", model.conf.input_dim, max_nodes, time.process_time()))
-    except Exception as error:  # noqa: BLE001 - reported to the ego, then exit
-        results.send(("error", f"{type(error).__name__}: {error}"))
-        return
-    while parent_alive(parent):
-        if not requests.poll(0.1):
-            continue
-        try:
-            batch = requests.recv()
-        except EOFError:
-            break
-        if batch is None:
-            results.send(("stopped", time.process_time()))
-            break
-        started = time.perf_counter()
-        try:
-            r = predict(*batch)
-            results.send(
-                {
-                    "matches": [np.asarray(m) for m in r["matches"]],
-                    "overlap": np.asarray(r["overlap"], bool),
-                    "pose": np.asarray(r["pose"], np.float64),
-                    "pose_source": [str(x) for x in r["pose_source"]],
-                    "seconds": time.perf_counter() - started,
-                }
-            )
-        except Exception as error:  # noqa: BLE001 - one bad batch must not end the run
-            results.send({"error": repr(error)})
 
 
 # ------------------------------------------------------------------ the ego
@@ -620,7 +458,9 @@ def run_ego(config: EgoConfig, control: Control) -> None:
         worker = InferenceWorker(
             config.checkpoint, config.threads, config.nice, warmup, config.geomatch
         )
-        worker.wait_ready(WORKER_START_TIMEOUT_S)
+        worker.wait_ready(
+            WORKER_START_TIMEOUT_S, on_status=lambda text: control.report("status", log.proc, text)
+        )
         session = open_session("client", connect=config.connect)
     except Exception as error:  # noqa: BLE001 - reported to the orchestrator, then exit
         message = f"{type(error).__name__}: {error}"

@@ -17,8 +17,9 @@ Key expressions, for a run id `run` and a vehicle id `vehicle`:
 from __future__ import annotations
 
 import json
+import re
 import socket
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import zenoh
@@ -126,14 +127,33 @@ def declare_data_publisher(
     )
 
 
-def run_router(listen: Sequence[str], stop_event: StopEvent, poll_s: float = 0.1) -> None:
-    """Serve as the run's Zenoh router until stop_event is set (`v2x router`)."""
+def run_router(
+    listen: Sequence[str],
+    stop_event: StopEvent,
+    poll_s: float = 0.1,
+    on_listening: Callable[[], None] | None = None,
+) -> None:
+    """Serve as the run's Zenoh router until stop_event is set (`v2x router`).
+
+    on_listening is called once every endpoint is open; a zenoh.ZError comes before it."""
     session = open_session("router", listen=listen)
+    if on_listening is not None:
+        on_listening()
     try:
         while not stop_event.wait(poll_s):
             pass
     finally:
         session.close()
+
+
+def zenoh_error_text(error: BaseException) -> str:
+    """Zenoh's message without the Rust source locations and wrappers around it."""
+    text = str(error)
+    quoted = re.search(r'msg: "(.*?)"', text)
+    if quoted:
+        text = quoted.group(1)
+    text = re.sub(r" at /\S+?\.rs:\d+\.?", "", text)
+    return " ".join(text.split()).strip(" .[]") or type(error).__name__
 
 
 def free_endpoint(host: str = "127.0.0.1") -> str:

@@ -1,0 +1,50 @@
+"""What one emulation run is asked to do. The channel's defaults are the shaper's own."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from v2x.shaper import ShaperConfig
+
+# The shaper's defaults, read once: the emulator's flags never restate them.
+SHAPER_DEFAULTS = ShaperConfig()
+
+
+@dataclass
+class EmulateOptions:
+    """One run; the command-line flags map onto these fields one to one."""
+
+    vehicles: int = 4
+    first_vehicle: int = 0  # vehicles first_vehicle .. first_vehicle + vehicles - 1
+    egos: int = 1  # ego k is connected vehicle k
+    duration_s: float = 10.0
+    rate_bps: float = SHAPER_DEFAULTS.rate_bps
+    budget: int | None = None  # bytes per packet; None = auto
+    mode: str = SHAPER_DEFAULTS.mode
+    drop_policy: str = SHAPER_DEFAULTS.drop_policy
+    loss: float = SHAPER_DEFAULTS.loss
+    queue_limit_bytes: int = SHAPER_DEFAULTS.queue_limit_bytes
+    seed: int = 0
+    checkpoint: str | None = None
+    alternatives: int | None = None  # the ego matcher's alternative poses; None: the model's
+    connect: list[str] = field(default_factory=list)  # empty: start an embedded router
+    run: str | None = None  # run id; random when None
+    epoch: float | None = None  # wall-clock time of step 0; None: as soon as all are ready
+    channel: bool = True  # False on hosts that only contribute vehicles (multi-host runs)
+    world_config: str | None = None  # JSON file as for `v2x dataset --config`
+    report_path: str | None = None
+    events_path: str | None = None
+    grace_s: float = 1.0  # egos keep listening this long after the last capture
+    startup_timeout_s: float = 120.0
+    progress: bool = True
+
+    def shaper_config(self) -> ShaperConfig:
+        """The channel these options describe."""
+        return ShaperConfig(
+            rate_bps=self.rate_bps,
+            mode=self.mode,
+            drop_policy=self.drop_policy,
+            loss=self.loss,
+            queue_limit_bytes=self.queue_limit_bytes,
+            seed=self.seed,
+        )

@@ -1,0 +1,426 @@
+"""The emulation's report: every process's event log in, one JSON report out.
+
+Pure: LogReader reads the logs, Report folds their events into the report and the live
+progress line, summary_text prints it. Nothing here starts a process or reads a clock, so
+a report can be rebuilt from a run's logs at any time (docs/emulator.md lists the fields).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import defaultdict
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from nope.metrics import MatchCounts
+from v2x.emulator.options import EmulateOptions
+from v2x.runtime import RunClock
+
+WINDOW_S = 1.0  # the window of channel.max_window_throughput_bps
+AOI_SAMPLE_S = 0.01  # age of information is sampled on this grid
+
+
+def fmt(value: Any, spec: str = ".1f") -> str:
+    """A figure for a report line, "-" when it could not be measured."""
+    return "-" if value is None else format(value, spec)
+
+
+def parts_dir_for(events_path: str) -> Path:
+    """Where the per-process logs of `--events OUT.jsonl` go: OUT.jsonl.parts/."""
+    return Path(f"{events_path}.parts")
+
+
+def normalize(proc: str, event: dict[str, Any], clock: RunClock) -> dict[str, Any]:
+    """The event with its process's name and a "t" in run seconds.
+
+    Every process logs run time (v2x.runtime.EventLog); events written before the epoch
+    was known carry only "wall", which the epoch turns into run time.
+    """
+    event = dict(event)
+    event.setdefault("proc", proc)
+    if "t" not in event and "wall" in event:
+        event["t"] = event["wall"] - clock.epoch_wall
+    return event
+
+
+class LogReader:
+    """Reads the per-process logs incrementally: every poll returns the new complete lines."""
+
+    def __init__(self, directory: Path, clock: RunClock):
+        self.directory = directory
+        self.clock = clock
+        self.offsets: dict[Path, int] = {}
+        self.partial: dict[Path, str] = {}
+
+    def poll(self) -> list[dict[str, Any]]:
+        events = []
+        for path in sorted(self.directory.glob("*.jsonl")):
+            with open(path, encoding="utf-8", errors="replace") as f:
+                f.seek(self.offsets.get(path, 0))
+                chunk = f.read()
+                self.offsets[path] = f.tell()
+            text = self.partial.pop(path, "") + chunk
+            lines = text.split("\n")
+            if lines[-1]:  # a line still being written: keep it for the next poll
+                self.partial[path] = lines[-1]
+            for line in lines[:-1]:
+                if not line.strip():
+                    continue
+                try:
+                    raw = json.loads(line)
+                except json.JSONDecodeError:  # a line cut short by a kill mid-write
+                    continue
+                events.append(normalize(path.stem, raw, self.clock))
+        return events
+
+
+def merge_logs(directory: Path, out: Path, clock: RunClock) -> int:
+    """All processes' events in one JSON-lines file, in order of run time; returns the count."""
+    events = LogReader(directory, clock).poll()
+    events.sort(key=lambda e: e.get("t", math.inf))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    with open(tmp, "w") as f:
+        for e in events:
+            f.write(json.dumps(e) + "\n")
+    os.replace(tmp, out)
+    return len(events)
+
+
+def percentiles(values: Iterable[float], scale: float = 1.0) -> dict[str, float | None]:
+    import numpy as np
+
+    v = np.asarray(list(values), np.float64) * scale
+    if not len(v):
+        return {"p50": None, "p95": None, "p99": None, "max": None, "count": 0}
+    p50, p95, p99 = np.percentile(v, [50, 95, 99])
+    return {
+        "p50": float(p50),
+        "p95": float(p95),
+        "p99": float(p99),
+        "max": float(v.max()),
+        "count": int(len(v)),
+    }
+
+
+def max_window_bytes(times: list[float], sizes: list[int], window: float) -> int:
+    """Most bytes in any half-open window [t, t + window) starting at an event."""
+    order = sorted(range(len(times)), key=times.__getitem__)
+    t = [times[i] for i in order]
+    s = [sizes[i] for i in order]
+    best = total = lo = 0
+    for hi in range(len(t)):
+        total += s[hi]
+        while t[hi] - t[lo] >= window:
+            total -= s[lo]
+            lo += 1
+        best = max(best, total)
+    return best
+
+
+def _median(values: list[float]) -> float | None:
+    import numpy as np
+
+    return float(np.median(values)) if values else None
+
+
+class Report:
+    """Folds the events of a run into the report; also gives the live progress line."""
+
+    def __init__(self, options: EmulateOptions, run: str):
+        self.options = options
+        self.run = run
+        self.vehicles: dict[str, dict[str, Any]] = defaultdict(
+            lambda: {
+                "sent": 0,
+                "sent_bytes": 0,
+                "delivered": 0,
+                "delivered_bytes": 0,
+                "received": 0,
+                "skipped_frames": 0,
+                "encode_errors": 0,
+                "budget": None,
+                "cpu_s": None,
+                "lateness": [],
+            }
+        )
+        self.offered_packets = self.offered_bytes = 0
+        self.delivered_packets = self.delivered_bytes = 0
+        self.drops = {"queue": 0, "loss": 0, "decode": 0}
+        self.channel_stats: dict[str, Any] | None = None
+        self.departures: list[tuple[float, int]] = []  # (departure, payload bytes)
+        # The ego whose arrivals measure the throughput: ego 0, the first one.
+        self.receiver: str | None = "0" if options.egos else None
+        self.arrivals: list[tuple[float, int]] = []  # at the receiver: (t, bytes), all samples
+        self.latencies: list[float] = []  # seconds, capture to arrival, every decoded packet
+        self.fresh: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
+        self.pairs = self.overlap_correct = self.tp = self.fp = self.fn = 0
+        self.pe: list[float] = []
+        self.re: list[float] = []
+        self.skipped_pairs: dict[str, int] = defaultdict(int)
+        self.egos: dict[str, dict[str, Any]] = {}
+        self.joined: list[dict[str, Any]] = []
+        self.left: list[dict[str, Any]] = []
+        self.processes: dict[str, dict[str, Any]] = {}
+        self.children_cpu_s: float | None = None
+        self.errors: list[dict[str, Any]] = []
+
+    def _ego(self, ego: Any) -> dict[str, Any]:
+        return self.egos.setdefault(
+            str(ego),
+            {"received": 0, "decoded": 0, "decode_errors": 0, "pairs": 0, "skipped_pairs": 0},
+        )
+
+    def add(self, e: dict[str, Any]) -> None:
+        kind, t, proc = e.get("event"), e.get("t"), e.get("proc", "")
+        if proc == "channel":
+            self._channel(kind, e)
+        elif kind == "sent":
+            v = self.vehicles[str(e["vehicle"])]
+            v["sent"] += 1
+            v["sent_bytes"] += e["bytes"]
+            v["lateness"].append(e["lateness_s"])
+        elif kind == "skipped":
+            self.vehicles[str(e["vehicle"])]["skipped_frames"] += e["frames"]
+        elif kind == "encode_error":
+            self.vehicles[str(e["vehicle"])]["encode_errors"] += 1
+        elif kind in ("running", "vehicle_stop", "ego_stop"):
+            # CPU seconds while the run ran: at the stop minus at step 0 (so the start-up,
+            # imports and building the world, is left out).
+            # An ego's inference worker reports its own, from its ready message to its stop.
+            who = self.vehicles[str(e["vehicle"])] if "vehicle" in e else self._ego(e["ego"])
+            sign = -1.0 if kind == "running" else 1.0
+            spent = e.get("cpu_s", 0.0) + e.get("worker_cpu_s", 0.0)
+            who["cpu_s"] = (who.get("cpu_s") or 0.0) + sign * spent
+            if kind == "ego_stop":
+                who["ticks_skipped"] = e.get("ticks_skipped")
+        elif kind == "budget":
+            self.vehicles[str(e["vehicle"])]["budget"] = e["budget"]
+        elif kind in ("arrival", "decode_error"):
+            self._arrival(kind, e)
+        elif kind == "pair":
+            self._pair(e)
+        elif kind == "pair_skipped":
+            self.skipped_pairs[e["reason"]] += 1
+            self._ego(e["ego"])["skipped_pairs"] += 1
+        elif kind in ("join", "leave") and str(e["ego"]) == self.receiver:
+            entry = {"vehicle": e["vehicle"], "t": t}
+            if kind == "join":
+                self.joined.append(entry)
+            elif t is not None and t < self.options.duration_s:
+                # Vehicles hold their token until the run's end: going earlier is leaving.
+                self.left.append(entry)
+        elif kind == "spawn":
+            self.processes[e["name"]] = {"pid": e["pid"], "exitcode": None}
+        elif kind == "exit":
+            self.processes.setdefault(e["name"], {})["exitcode"] = e["exitcode"]
+        elif kind == "stop" and proc == "orchestrator":
+            self.children_cpu_s = e.get("children_cpu_s")
+        elif kind == "error":
+            self.errors.append({"proc": proc, "error": e.get("error")})
+
+    def _channel(self, kind: str | None, e: dict[str, Any]) -> None:
+        if kind == "offered":
+            self.offered_packets += 1
+            self.offered_bytes += e["bytes"]
+        elif kind == "dropped":
+            self.drops[e["reason"]] = self.drops.get(e["reason"], 0) + 1
+        elif kind == "delivered":
+            self.delivered_packets += 1
+            self.delivered_bytes += e["bytes"]
+            v = self.vehicles[str(e["sender"])]
+            v["delivered"] += 1
+            v["delivered_bytes"] += e["bytes"]
+            self.departures.append((e["departure"], e["bytes"]))
+        elif kind == "stats":
+            self.channel_stats = e
+
+    def _arrival(self, kind: str, e: dict[str, Any]) -> None:
+        ego = self._ego(e["ego"])
+        ego["received"] += 1
+        at_receiver = str(e["ego"]) == self.receiver
+        if at_receiver:
+            self.arrivals.append((e["t_arrival"], e["bytes"]))
+        if kind == "decode_error":
+            ego["decode_errors"] += 1
+            self.drops["decode"] += 1
+            return
+        ego["decoded"] += 1
+        self.latencies.append(e["t_arrival"] - e["capture"])
+        self.fresh[(str(e["ego"]), str(e["sender"]))].append((e["t_arrival"], e["capture"]))
+        # Only for vehicles that sent or were delivered (so a forged sender id that decodes
+        # does not appear as a vehicle); the channel's log is read before the egos'.
+        if at_receiver and e["sender"] in self.vehicles:
+            self.vehicles[e["sender"]]["received"] += 1
+
+    def _pair(self, e: dict[str, Any]) -> None:
+        self.pairs += 1
+        self._ego(e["ego"])["pairs"] += 1
+        self.overlap_correct += e["overlap"] == e["overlap_true"]
+        self.tp += e["tp"]
+        self.fp += e["fp"]
+        self.fn += e["fn"]
+        if e["pe_m"] is not None:
+            self.pe.append(e["pe_m"])
+            self.re.append(e["re_deg"])
+
+    # -- derived figures
+
+    def f1(self) -> float | None:
+        """None while no true correspondence has arrived: recall, hence F1, is undefined
+        (small fleets may never see a common object)."""
+        if self.tp + self.fn == 0:
+            return None
+        return MatchCounts(self.tp, self.fp, self.fn).f1
+
+    def rx_bps(self, since: float, until: float) -> float:
+        span = max(until - since, 1e-9)
+        return 8 * sum(b for t, b in self.arrivals if since <= t < until) / span
+
+    def progress_line(self, now: float) -> str:
+        sent = sum(v["sent"] for v in self.vehicles.values())
+        skipped = sum(self.skipped_pairs.values())
+        return (
+            f"[{now:6.1f} s] sent {sent}  delivered {self.delivered_packets}  "
+            f"drops q {self.drops['queue']} l {self.drops['loss']} "
+            f"dec {self.drops['decode']}  rx {self.rx_bps(now - 1, now) / 1e6:.2f} Mbit/s  "
+            f"pairs {self.pairs} (skipped {skipped})  F1 {fmt(self.f1(), '.3f')}"
+        )
+
+    def age_of_information(self, end: float) -> list[float]:
+        """now - capture time of the newest packet received, per (ego, teammate), on a grid.
+
+        From a teammate's first arrival until it left or the last capture of the run.
+        """
+        import numpy as np
+
+        left = {str(x["vehicle"]): x["t"] for x in self.left}
+        ages: list[float] = []
+        for (ego, sender), items in self.fresh.items():
+            if sender == ego:
+                continue
+            items.sort()
+            arrived = np.array([a for a, _ in items])
+            newest = np.maximum.accumulate(np.array([c for _, c in items]))
+            stop = min(end, left.get(sender, end))
+            grid = np.arange(arrived[0], stop, AOI_SAMPLE_S)
+            if not len(grid):
+                continue
+            index = np.searchsorted(arrived, grid, side="right") - 1
+            ages.extend((grid - newest[index]).tolist())
+        return ages
+
+    def build(self, *, interrupted: bool, seconds: float) -> dict[str, Any]:
+        o = self.options
+        measured = max(min(seconds, o.duration_s + o.grace_s), 1e-9)
+        received = sum(b for _, b in self.arrivals)
+        window = max_window_bytes(
+            [t for t, _ in self.arrivals], [b for _, b in self.arrivals], WINDOW_S
+        )
+        departed = max_window_bytes(
+            [t for t, _ in self.departures], [b for _, b in self.departures], WINDOW_S
+        )
+        vehicles = {}
+        for vid in sorted(self.vehicles, key=lambda v: (not v.isdigit(), v.zfill(6))):
+            v = dict(self.vehicles[vid])
+            lateness = v.pop("lateness")
+            v["lateness_ms"] = percentiles(lateness, 1e3)
+            vehicles[vid] = v
+        lat = percentiles(self.latencies, 1e3)
+        aoi = percentiles(self.age_of_information(min(seconds, o.duration_s)), 1e3)
+        return {
+            "run": {
+                "id": self.run,
+                "vehicles": o.vehicles,
+                "first_vehicle": o.first_vehicle,
+                "egos": o.egos,
+                "duration_s": o.duration_s,
+                "grace_s": o.grace_s,
+                "seconds": seconds,
+                "seed": o.seed,
+                "mode": o.mode,
+                "budget": o.budget if o.budget is not None else "auto",
+                "drop_policy": o.drop_policy,
+                "checkpoint": o.checkpoint,
+                "alternatives": o.alternatives,
+                "connect": o.connect,
+                "interrupted": interrupted,
+                "errors": self.errors,
+            },
+            "channel": {
+                "rate_bps": o.rate_bps,
+                "mode": o.mode,
+                "offered_packets": self.offered_packets,
+                "offered_bytes": self.offered_bytes,
+                "delivered_packets": self.delivered_packets,
+                "delivered_bytes": self.delivered_bytes,
+                "receiver": self.receiver,
+                "received_bytes": received,
+                "throughput_bps": 8 * received / measured,
+                "max_window_throughput_bps": 8 * window / WINDOW_S,
+                "max_window_departed_bps": 8 * departed / WINDOW_S,
+                "pending_at_stop": (self.channel_stats or {}).get("pending_at_stop"),
+                "publish_lag_max_s": (self.channel_stats or {}).get("publish_lag_max_s"),
+            },
+            "drops": dict(self.drops),
+            "latency_ms": lat,
+            "age_of_information_ms": aoi,
+            "ego": {
+                "pairs": self.pairs,
+                "overlap_accuracy": self.overlap_correct / self.pairs if self.pairs else None,
+                "f1": self.f1(),
+                "tp": self.tp,
+                "fp": self.fp,
+                "fn": self.fn,
+                "pe_median_m": _median(self.pe),
+                "re_median_deg": _median(self.re),
+                "posed_pairs": len(self.pe),
+                "skipped_pairs": dict(self.skipped_pairs),
+                "per_ego": self.egos,
+            },
+            "vehicles": vehicles,
+            "membership": {"joined": self.joined, "left": self.left},
+            "processes": self.processes,
+            "cpu_s": {
+                # While the run ran (from step 0 to the stop).
+                "vehicles": sum(v.get("cpu_s") or 0.0 for v in self.vehicles.values()),
+                "egos": sum(v.get("cpu_s") or 0.0 for v in self.egos.values()),
+                # Every child of the orchestrator, the channel and the router included,
+                # start-up included.
+                "all_processes": self.children_cpu_s,
+            },
+        }
+
+
+def summary_text(r: dict[str, Any]) -> str:
+    """The human summary printed at the end of a run."""
+
+    c, d, e, lat = r["channel"], r["drops"], r["ego"], r["latency_ms"]
+    left = ", ".join(f"{x['vehicle']} at {x['t']:.1f} s" for x in r["membership"]["left"])
+    skipped = sum(v["skipped_frames"] for v in r["vehicles"].values())
+    unsent = sum(v["encode_errors"] for v in r["vehicles"].values())
+    lines = [
+        f"run {r['run']['id']}: {r['run']['vehicles']} vehicles, {r['run']['egos']} ego(s), "
+        f"{r['run']['seconds']:.1f} s{' (interrupted)' if r['run']['interrupted'] else ''}",
+        f"  channel   {c['rate_bps'] / 1e6:.3g} Mbit/s {c['mode']}: offered "
+        f"{c['offered_packets']} packets / {c['offered_bytes']} B, delivered "
+        f"{c['delivered_packets']} / {c['delivered_bytes']} B",
+        f"  receiver  ego {c['receiver']}: {c['throughput_bps'] / 1e6:.3f} Mbit/s mean, "
+        f"{c['max_window_throughput_bps'] / 1e6:.3f} Mbit/s in the busiest 1 s",
+        f"  drops     queue {d['queue']}, loss {d['loss']}, decode {d['decode']}",
+        f"  latency   p50 {fmt(lat['p50'])} ms, p95 {fmt(lat['p95'])} ms, "
+        f"p99 {fmt(lat['p99'])} ms; age of information p50 "
+        f"{fmt(r['age_of_information_ms']['p50'])} ms",
+        f"  ego       {e['pairs']} pairs scored (skipped {sum(e['skipped_pairs'].values())}), "
+        f"overlap accuracy {fmt(e['overlap_accuracy'], '.3f')}, F1 {fmt(e['f1'], '.3f')}, "
+        f"PE median {fmt(e['pe_median_m'], '.2f')} m, RE median "
+        f"{fmt(e['re_median_deg'], '.2f')} deg",
+        f"  vehicles  {len(r['vehicles'])} seen, {skipped} frames skipped (late), {unsent} "
+        f"not encodable; left during the run: {left or 'none'}",
+    ]
+    for error in r["run"]["errors"]:
+        lines.append(f"  error     {error['proc']}: {error['error']}")
+    return "\n".join(lines)
