@@ -6,6 +6,8 @@ import json
 import time
 from dataclasses import dataclass
 
+import pytest
+
 from v2x.runtime import EventLog, RunClock, capture_ns, step_of
 
 
@@ -43,3 +45,29 @@ def test_capture_step_round_trip():
     for step in (0, 1, 7, 12345):
         assert step_of(capture_ns(step, 10.0), 10.0) == step
     assert capture_ns(3, 10.0) == 300_000_000
+
+
+class FakeResults:
+    """The worker's end of the results pipe, replaying what a worker would send."""
+
+    def __init__(self, messages: list):
+        self.messages = list(messages)
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        return bool(self.messages)
+
+    def recv(self):
+        return self.messages.pop(0)
+
+
+def test_the_inference_worker_passes_its_start_up_news_on():
+    from v2x.inference_worker import COMPILING, InferenceWorker, WorkerError
+
+    worker = InferenceWorker.__new__(InferenceWorker)  # no process: only the start-up talk
+    worker.results = FakeResults([("status", COMPILING), ("ready", 384, 40, 1.5)])
+    news: list[str] = []
+    worker.wait_ready(1.0, on_status=news.append)
+    assert news == [COMPILING] and (worker.input_dim, worker.max_nodes) == (384, 40)
+    worker.results = FakeResults([("status", COMPILING), ("error", "no model")])
+    with pytest.raises(WorkerError, match="^no model$"):
+        worker.wait_ready(1.0)

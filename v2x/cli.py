@@ -7,7 +7,6 @@ import json
 import os
 import runpy
 import signal
-import socket
 import sys
 import threading
 from collections.abc import Callable
@@ -271,22 +270,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _listening(endpoint: str, timeout: float) -> bool:
-    """True once something accepts TCP connections at a tcp/<host>:<port> endpoint; True
-    for other protocols, which only Zenoh itself can check."""
-    if not endpoint.startswith("tcp/"):
-        return True
-    host, _, port = endpoint[len("tcp/") :].split("?")[0].rpartition(":")
-    try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
-            return True
-    except (OSError, ValueError):
-        return False
-
-
 def cmd_emulate(args: argparse.Namespace) -> int:
     import codec
     from v2x.emulator.orchestrator import emulate
+    from v2x.transport import accepts_connections
     from v2x.world import DatasetConfig, WorldConfig
 
     world = DatasetConfig.load(args.config).world if args.config else WorldConfig()
@@ -305,7 +292,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             "vehicle could send anything"
         )
     for endpoint in args.connect or []:
-        if not _listening(endpoint, 2.0):
+        if not accepts_connections(endpoint, 2.0):
             raise CommandError(
                 f"--connect {endpoint}: nothing accepts connections there; start "
                 f"`v2x router --listen {endpoint}` first"

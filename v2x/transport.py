@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import re
 import socket
+import time
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
@@ -154,6 +155,25 @@ def zenoh_error_text(error: BaseException) -> str:
         text = quoted.group(1)
     text = re.sub(r" at /\S+?\.rs:\d+\.?", "", text)
     return " ".join(text.split()).strip(" .[]") or type(error).__name__
+
+
+def accepts_connections(endpoint: str, timeout: float) -> bool:
+    """True once something accepts TCP connections at a tcp/<host>:<port> endpoint, within
+    `timeout` seconds. Other protocols are taken on trust: only Zenoh itself can check them."""
+    if not endpoint.startswith("tcp/"):
+        return True
+    host, _, port = endpoint[len("tcp/") :].split("?")[0].rpartition(":")
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.2):
+                return True
+        except ValueError:  # not a port number
+            return False
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.05)
 
 
 def free_endpoint(host: str = "127.0.0.1") -> str:

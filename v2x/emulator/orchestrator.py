@@ -25,7 +25,6 @@ import os
 import secrets
 import shutil
 import signal
-import socket
 import sys
 import tempfile
 import threading
@@ -46,19 +45,6 @@ STOP_TIMEOUT_S = 5.0  # a child gets this long to exit by itself before terminat
 # the first second of packets take up to 2 s through Zenoh; with a long lead-in, 0.5 s).
 LEAD_IN_S = 2.0
 Printer = Callable[[str], None]
-
-
-def _wait_for_port(endpoint: str, timeout: float) -> bool:
-    """True once something accepts TCP connections at a tcp/<host>:<port> endpoint."""
-    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection((host, int(port)), timeout=0.2):
-                return True
-        except OSError:
-            time.sleep(0.05)
-    return False
 
 
 class _Interrupted(Exception):
@@ -125,7 +111,7 @@ class Orchestrator:
     def start(self) -> str | None:
         """Start every child and wait until all are ready; an error message if not."""
         from v2x.ego import EgoConfig, run_ego
-        from v2x.transport import free_endpoint
+        from v2x.transport import accepts_connections, free_endpoint
         from v2x.vehicle import VehicleConfig, run_vehicle
 
         o = self.options
@@ -134,7 +120,7 @@ class Orchestrator:
             endpoint = free_endpoint()
             router_log = str(self.parts / "router.jsonl")
             self.spawn("router", router_main, [endpoint], self.router_stop, router_log)
-            if not _wait_for_port(endpoint, 10.0):
+            if not accepts_connections(endpoint, 10.0):
                 return f"the embedded router did not open {endpoint}"
             self.connect = [endpoint]
         self.log.event("router", connect=self.connect)
