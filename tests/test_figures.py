@@ -9,20 +9,18 @@ import pytest
 
 from nope.dataset import Dataset, PairRecord
 from nope.pose import quaternion_from_yaw
+from v2x.birds_eye import birds_eye_limits, yaw_of
 from v2x.figures import (
     FIGURE_WIDTH_PX,
-    PALETTE,
     SUPPORTED_EXTENSIONS,
     PairFigure,
-    birds_eye_limits,
-    distinct,
     draw_pair,
     legend_colours,
     pair_figure,
     result_lines,
     write_png,
-    yaw_of,
 )
+from v2x.palette import PALETTE, distinct
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from v2x.cli_args import (
     run_id,
 )
 from v2x.emulator.options import EmulateOptions
-from v2x.outputs import OutputError, check_directory, check_file, write_text
+from v2x.outputs import OutputError, check_directory, check_file, fallback_path, write_text
 from v2x.shaper import DROP_POLICIES, MODES
 from v2x.transport import DEFAULT_ENDPOINT
 
@@ -165,8 +165,14 @@ def cmd_show(args: argparse.Namespace) -> int:
         )
     except IndexError as error:
         raise CommandError(str(error)) from None
-    write_png(args.out, image)
-    print(f"wrote {args.out}")
+    written = Path(args.out)
+    try:
+        write_png(written, image)
+    except OSError as error:  # checked at the start; the disk may have filled up since
+        written = fallback_path(written)
+        write_png(written, image)
+        warn("show", f"could not write {args.out} ({error}); wrote {written} instead")
+    print(f"wrote {written}")
     return 0
 
 
