@@ -61,3 +61,16 @@ def test_bench_passes_everything_after_the_name_to_the_benchmark():
         assert "--" not in got and got[-2:] == ["--data", "d"]
         last_out = len(got) - 1 - got[::-1].index("--out")  # argparse keeps the last
         assert got[last_out + 1] == "x"
+
+
+def test_train_help_states_the_defaults_nope_uses():
+    """The flags leave their defaults to nope (TrainConfig, NOPE.default_conf); the help
+    text that names them must not drift from the values."""
+    from nope.model import NOPE
+    from nope.train import TrainConfig
+
+    text = " ".join(v2x("train", "--help").stdout.split())
+    assert f"TrainConfig's, {TrainConfig.epochs}" in text
+    assert f"TrainConfig's, {TrainConfig.batch_size}" in text
+    assert f"NOPE.default_conf's, {NOPE.default_conf['dim']}" in text
+    assert "dustbin (NOPE.default_conf's)" in text and NOPE.default_conf["head"] == "dustbin"
