@@ -94,6 +94,8 @@ def test_report_counts_events():
          "overlap_true": True, "tp": 3, "fp": 1, "fn": 0, "pe_m": 1.5, "re_deg": 2.0},
         {"proc": "ego-0", "event": "leave", "t": 1.0, "ego": 0, "vehicle": "1"},
         {"proc": "ego-0", "event": "leave", "t": 2.0, "ego": 0, "vehicle": "0"},  # run end
+        {"proc": "channel", "event": "error", "t": 2.5, "error": "ZError: gone"},
+        {"proc": "router", "event": "error", "t": 2.6, "error": "ZError: port"},
     ]  # fmt: skip
     for e in events:
         report.add(e)
@@ -105,6 +107,7 @@ def test_report_counts_events():
     assert r["ego"]["pe_median_m"] == 1.5
     assert [x["vehicle"] for x in r["membership"]["left"]] == ["1"]
     assert r["channel"]["received_bytes"] == 105
+    assert [e["proc"] for e in r["run"]["errors"]] == ["channel", "router"]
 
 
 @pytest.mark.parametrize(

@@ -176,7 +176,9 @@ class Report:
 
     def add(self, e: dict[str, Any]) -> None:
         kind, t, proc = e.get("event"), e.get("t"), e.get("proc", "")
-        if proc == "channel":
+        if kind == "error":  # from any process, the channel and the router included
+            self.errors.append({"proc": proc, "error": e.get("error")})
+        elif proc == "channel":
             self._channel(kind, e)
         elif kind == "sent":
             v = self.vehicles[str(e["vehicle"])]
@@ -219,8 +221,6 @@ class Report:
             self.processes.setdefault(e["name"], {})["exitcode"] = e["exitcode"]
         elif kind == "stop" and proc == "orchestrator":
             self.children_cpu_s = e.get("children_cpu_s")
-        elif kind == "error":
-            self.errors.append({"proc": proc, "error": e.get("error")})
 
     def _channel(self, kind: str | None, e: dict[str, Any]) -> None:
         if kind == "offered":
