@@ -57,7 +57,7 @@ def test_every_subcommand_refuses_an_unwritable_output_before_working(
     name, small_dataset, tmp_path
 ):
     result = v2x(*unwritable_runs(small_dataset, tmp_path)[name], cwd=tmp_path)
-    assert_one_line_error(result, UNWRITABLE, "cannot write")
+    assert_one_line_error(result, UNWRITABLE, "cannot create a file in")
     assert not (tmp_path / "c.pt").exists()  # training never started
 
 

@@ -42,7 +42,7 @@ def unusable(kind: str, tmp_path):
     [
         ("a directory", "is a directory"),
         ("under a file", "is not a directory"),
-        ("unwritable", "cannot write"),
+        ("unwritable", "cannot create a file in"),
     ],
 )
 def test_unusable_files_are_refused_with_one_line(tmp_path, kind, expected):
@@ -65,7 +65,7 @@ def test_directories(tmp_path):
     (tmp_path / "file").write_text("")
     with pytest.raises(OutputError, match="exists and is not a directory"):
         check_directory(tmp_path / "file", "--out")
-    with pytest.raises(OutputError, match="cannot write"):
+    with pytest.raises(OutputError, match="cannot create a file in"):
         check_directory("/proc/v2x-test", "--out")
 
 

@@ -39,7 +39,9 @@ def _probe(directory: Path, what: str) -> None:
         with tempfile.NamedTemporaryFile(dir=directory, prefix=".v2x-probe-"):
             pass
     except OSError as error:
-        raise OutputError(f"{what}: cannot write in {directory}: {error.strerror}") from None
+        raise OutputError(
+            f"{what}: cannot create a file in {directory} ({error.strerror})"
+        ) from None
 
 
 def check_file(path: str | Path, what: str, extensions: Sequence[str] | None = None) -> Path:
