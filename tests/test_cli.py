@@ -49,7 +49,8 @@ def test_bad_input_exits_non_zero_with_a_named_problem(tmp_path):
 
 
 def test_bench_passes_everything_after_the_name_to_the_benchmark():
-    from v2x.cli import bench_argv, build_parser
+    from v2x.cli import build_parser
+    from v2x.commands import bench_argv
 
     parser = build_parser()
     for argv in (

@@ -1,17 +1,16 @@
-"""`v2x`: the single front door of nope-v2x."""
+"""`v2x`: the single front door of nope-v2x: every subcommand's flags, and main().
+
+What each subcommand does is in v2x.commands. Imports of Zenoh's sessions, the world and
+torch stay inside the commands: `v2x --help` must not pay them.
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import runpy
-import signal
 import sys
-import threading
 from collections.abc import Callable
 from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
 
 from v2x.cli_args import (
     budget,
@@ -21,41 +20,25 @@ from v2x.cli_args import (
     probability,
     run_id,
 )
+from v2x.commands import (
+    BENCHMARKS,
+    CommandError,
+    cmd_bench,
+    cmd_dataset,
+    cmd_emulate,
+    cmd_evaluate,
+    cmd_router,
+    cmd_show,
+    cmd_stats,
+    cmd_train,
+)
 from v2x.emulator.options import EmulateOptions
-from v2x.outputs import OutputError, check_directory, check_file, fallback_path, write_text
+from v2x.outputs import OutputError
 from v2x.shaper import DROP_POLICIES, MODES
 from v2x.transport import DEFAULT_ENDPOINT
 
-# bench/ modules behind `v2x bench NAME`; run by name so no package imports bench/
-BENCHMARKS = {
-    "dataset": "bench.dataset_speed",
-    "floor": "bench.appearance_floor",
-    "codec": "bench.codec_bench",
-    "fuzz": "bench.fuzz_codec",
-    "compare": "bench.compare",
-    "emulator": "bench.emulator_bench",
-    "netns": "bench.netns_bench",
-    "packet-size": "bench.packet_size",
-    "ceiling": "bench.ceiling",
-    "rate-distortion": "bench.rate_distortion",
-    "sweep": "bench.emulation_sweep",
-    "inference": "bench.inference",
-    "tau": "bench.tau_figure",
-    "channel": "bench.channel_bench",
-}
-
-
 # the codec's quantizer names, listed here so `v2x --help` needs no codec import
 QUANTIZER_CHOICES = ["float32", "float16", "int8", "int4", "sign", "pca", "pq"]
-
-
-class CommandError(Exception):
-    """An error the user can fix; printed without a traceback, exit status 2."""
-
-
-def warn(command: str, message: str) -> None:
-    """A one-line warning for something the user may not have meant; the command goes on."""
-    print(f"v2x {command}: warning: {message}", file=sys.stderr, flush=True)
 
 
 def package_version() -> str:
@@ -63,326 +46,6 @@ def package_version() -> str:
         return version("nope-v2x")
     except PackageNotFoundError:  # run from a source tree that was never installed
         return "unknown (not installed)"
-
-
-def cmd_dataset(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from v2x.pairs import generate
-    from v2x.world import DatasetConfig
-
-    config = DatasetConfig.load(args.config) if args.config else DatasetConfig()
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"--out {out}: exists and is not a directory")
-    check_directory(out.parent, f"--out {out}")
-    with tqdm(total=args.pairs, unit="pair", desc="dataset", disable=args.quiet) as bar:
-        path = generate(
-            config,
-            args.out,
-            args.pairs,
-            args.seed,
-            workers=args.workers,
-            progress=bar.update,
-            overwrite=args.overwrite,
-        )
-    print(f"wrote {args.pairs} pairs to {path}")
-    return 0
-
-
-def cmd_stats(args: argparse.Namespace) -> int:
-    from nope.dataset import Dataset, read_meta
-    from nope.stats import summarize
-
-    meta = read_meta(Path(args.dataset))
-    splits = (
-        [args.split] if args.split else [s for s in meta["splits"] if meta["splits"][s]["pairs"]]
-    )
-    report = {split: summarize(Dataset(args.dataset, split)) for split in splits}
-    if args.json:
-        print(json.dumps(report, indent=2))
-        return 0
-    for split, s in report.items():
-        o, c = s["objects_per_view"], s["correspondences_per_overlapping_pair"]
-        print(
-            f"[{split}] {s['pairs']} pairs from {s['towns']} towns, {s['views']} views\n"
-            f"  overlap fraction            {s['overlap_fraction']:.3f}\n"
-            f"  objects per view            mean {o['mean']:.1f}  p5 {o['p5']:.0f}  "
-            f"p95 {o['p95']:.0f}\n"
-            f"  true matches per overlap    mean {c['mean']:.1f}  p5 {c['p5']:.0f}  "
-            f"p95 {c['p95']:.0f}\n"
-            f"  non-covisible objects       {s['non_covisible_fraction']:.3f}\n"
-            f"  false-positive nodes        {s['false_positive_fraction']:.3f}\n"
-            f"  hard negatives (of non-ov.) {s['hard_negative_fraction']:.3f}"
-        )
-    return 0
-
-
-def _model_on_pair(dataset, k: int, checkpoint: str):
-    """NOPE's matches [K x 2] and pose estimate [7] (None without overlap) on pair k."""
-    import numpy as np
-    import torch
-
-    from nope.batch import collate_graphs
-    from nope.checkpoint import load_model
-    from nope.predict import predict
-
-    try:
-        pair = dataset[k]
-        model, _ = load_model(checkpoint)
-    except (IndexError, FileNotFoundError, ValueError) as error:
-        raise CommandError(str(error)) from None
-    data = collate_graphs([pair.ego], [pair.mate], model.conf.max_nodes)
-    with torch.inference_mode():  # eager: for one pair, tracing (model.compile()) costs more
-        (out,) = predict(model, data)
-    matches = out.matches
-    estimate = out.pose if out.overlap and np.isfinite(out.pose).all() else None
-    truth = {tuple(m) for m in pair.correspondences().tolist()}
-    right = sum(tuple(m) in truth for m in matches.tolist())
-    line = (
-        f"model: {len(matches)} matches ({right} correct of {len(truth)} true), overlap "
-        f"{out.overlap} (truth {pair.overlap}), pose {out.pose_source}"
-    )
-    if estimate is not None and pair.overlap:
-        error = float(np.linalg.norm(estimate[:3] - pair.relative_pose[:3]))
-        line += f", position error {error:.2f} m"
-    print(line)
-    return matches, estimate, out.overlap
-
-
-def cmd_show(args: argparse.Namespace) -> int:
-    from nope.dataset import Dataset
-    from v2x.figures import SUPPORTED_EXTENSIONS, pair_figure, write_png
-
-    check_file(args.out, f"--out {args.out}", SUPPORTED_EXTENSIONS)
-    dataset = Dataset(args.dataset, args.split)
-    matches = estimate = overlap = None
-    if args.checkpoint:
-        matches, estimate, overlap = _model_on_pair(dataset, args.pair, args.checkpoint)
-    try:
-        image = pair_figure(
-            dataset, args.pair, matches=matches, estimate=estimate, model_overlap=overlap
-        )
-    except IndexError as error:
-        raise CommandError(str(error)) from None
-    written = Path(args.out)
-    try:
-        write_png(written, image)
-    except OSError as error:  # checked at the start; the disk may have filled up since
-        written = fallback_path(written)
-        write_png(written, image)
-        warn("show", f"could not write {args.out} ({error}); wrote {written} instead")
-    print(f"wrote {written}")
-    return 0
-
-
-def cmd_train(args: argparse.Namespace) -> int:
-    from nope.checkpoint import export
-    from nope.dataset import Dataset
-    from nope.model import NOPE
-    from nope.train import TrainConfig, train, tune_decisions
-    from v2x.over_codec import CODEBOOK_KEYS, codebook_extras, codebook_from_state, training_augment
-
-    # The flags left out take nope's defaults (TrainConfig, NOPE.default_conf), read here
-    # rather than in build_parser so that every other command starts without torch.
-    config = TrainConfig(
-        epochs=args.epochs or TrainConfig.epochs,
-        batch_size=args.batch_size or TrainConfig.batch_size,
-        seed=args.seed,
-        max_pairs=args.max_pairs,
-        threads=args.threads,
-        time_limit_s=args.time_limit * 60 if args.time_limit else None,
-        model={
-            "dim": args.dim or NOPE.default_conf["dim"],
-            "head": args.head or NOPE.default_conf["head"],
-        },
-    )
-    check_file(args.out, f"--out {args.out}")
-    check_file(f"{args.out}.log.jsonl", f"--out {args.out}")
-    if args.export:
-        check_file(args.export, f"--export {args.export}")
-    extras, augment = {}, None
-    if not args.no_codec:  # training noise uses the PCA one; both ship with the model
-        train_split = Dataset(args.data, "train")
-        try:
-            extras = codebook_extras(train_split)
-        except ValueError as error:
-            raise CommandError(
-                f"{args.data}: cannot fit the codec's codebooks on its {len(train_split)} "
-                f"training pairs ({error}); generate more pairs or pass --no-codec"
-            ) from None
-        augment = training_augment(codebook_from_state(extras[CODEBOOK_KEYS["pca"]]))
-    try:
-        state = train(args.data, args.out, config, augment=augment, extras=extras)
-    except (FileNotFoundError, ValueError) as error:
-        raise CommandError(str(error)) from None
-    state.update(extras)  # a finished run resumed only to export has its old entries
-    print(f"checkpoint: {args.out} (epoch log: {args.out}.log.jsonl)")
-    if args.export:
-        best = tune_decisions(state, args.data, config)
-        size = export(state, args.export)
-        tau, geo, ver = best["tau"], best["geomatch"], best["verifier"]
-        print(
-            f"exported {args.export} ({size / 1e6:.1f} MB); chosen on held-out training towns: "
-            f"tau {tau['threshold']} (F1 {tau['f1']:.3f}), geometric matcher min_score "
-            f"{geo['min_score']}, candidates_per_node {geo['candidates_per_node']}, "
-            f"min_inliers {geo['min_inliers']}, min_covisible_share "
-            f"{geo['min_covisible_share']} (F1 {geo['f1']:.3f}, overlap accuracy "
-            f"{geo['overlap_accuracy']:.3f}); with the verifier fitted in its place, accepting "
-            f"at P >= {ver['accept_probability']}: F1 {ver['f1']:.3f}, overlap accuracy "
-            f"{ver['overlap_accuracy']:.3f}"
-        )
-    return 0
-
-
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from nope.dataset import read_meta
-    from nope.evaluate import HEADLINE_METRICS
-    from v2x.over_codec import evaluate_checkpoint
-
-    out = check_file(args.json, f"--json {args.json}")
-    if not read_meta(Path(args.data))["splits"].get(args.split, {}).get("pairs"):
-        raise CommandError(f"{args.data} has no {args.split} pairs to evaluate")
-    if args.budget is not None:
-        import codec
-        from nope.dataset import Dataset
-
-        smallest = codec.smallest_packet_size(Dataset(args.data, args.split).feature_dim)
-        if args.budget < smallest:
-            raise CommandError(
-                f"--budget {args.budget} is below the smallest packet ({smallest} bytes)"
-            )
-    try:
-        result = evaluate_checkpoint(
-            args.data, args.checkpoint, args.split, args.budget, args.quantizer, args.max_pairs
-        )
-    except (FileNotFoundError, ValueError) as error:
-        raise CommandError(str(error)) from None
-    written = write_text(out, json.dumps(result, indent=2))
-    keys = ("pairs", *HEADLINE_METRICS, "packet_bytes_mean", "pairs_per_s")
-    for key in keys:
-        print(
-            f"  {key:22s} {result[key]:.4g}"
-            if isinstance(result[key], float)
-            else f"  {key:22s} {result[key]}"
-        )
-    for source in ("geometric", "learned"):
-        r = result[source]
-        print(
-            f"  {source + ' pose':22s} rate {r['pose_rate']:.3f}  pe median "
-            f"{r['pe_median_m']:.2f} m  re median {r['re_median_deg']:.2f} deg"
-        )
-    print(f"wrote {written}")
-    return 0
-
-
-def cmd_emulate(args: argparse.Namespace) -> int:
-    import codec
-    from v2x.emulator.orchestrator import emulate
-    from v2x.transport import accepts_connections
-    from v2x.world import DatasetConfig, WorldConfig
-
-    world = DatasetConfig.load(args.config).world if args.config else WorldConfig()
-    last = args.first_vehicle + args.vehicles
-    if last > world.connected_vehicles or args.egos > world.connected_vehicles:
-        raise CommandError(
-            f"the world has {world.connected_vehicles} connected vehicles "
-            f"(0..{world.connected_vehicles - 1}); asked for vehicles up to {last - 1} and "
-            f"{args.egos} egos. For more, pass --config with a world of more "
-            '"connected_vehicles" (examples/world.json shows the keys)'
-        )
-    smallest = codec.smallest_packet_size(world.feature_dim)
-    if args.budget is not None and args.budget < smallest:
-        raise CommandError(
-            f"--budget {args.budget} is below the smallest packet ({smallest} bytes): no "
-            "vehicle could send anything"
-        )
-    for endpoint in args.connect or []:
-        if not accepts_connections(endpoint, 2.0):
-            raise CommandError(
-                f"--connect {endpoint}: nothing accepts connections there; start "
-                f"`v2x router --listen {endpoint}` first"
-            )
-    if args.egos and args.vehicles + args.first_vehicle <= 1 and not args.connect:
-        warn("emulate", "a lone ego: with no teammate vehicle there are no pairs to score")
-    if args.report:
-        check_file(args.report, f"--report {args.report}")
-    if args.events:
-        check_file(args.events, f"--events {args.events}")
-        check_directory(f"{args.events}.parts", f"--events {args.events}")
-    options = EmulateOptions(
-        vehicles=args.vehicles,
-        first_vehicle=args.first_vehicle,
-        egos=args.egos,
-        duration_s=args.duration,
-        rate_bps=args.rate_mbps * 1e6,
-        budget=args.budget,
-        mode=args.mode,
-        drop_policy=args.drop_policy,
-        loss=args.loss,
-        queue_limit_bytes=args.queue_kb * 1024,
-        seed=args.seed,
-        checkpoint=args.checkpoint,
-        alternatives=args.alternatives,
-        connect=args.connect or [],
-        run=args.run_id,
-        epoch=args.epoch,
-        channel=not args.no_channel,
-        world_config=args.config,
-        report_path=args.report,
-        events_path=args.events,
-        grace_s=args.grace,
-        progress=not args.quiet,
-    )
-    _, status = emulate(options, printer=lambda line: print(line, flush=True))
-    return status
-
-
-def cmd_router(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from v2x.transport import run_router, zenoh_error_text
-
-    listen = args.listen or [DEFAULT_ENDPOINT]
-    stop = threading.Event()
-    # Ctrl-C, or SIGTERM from a service manager: both close the session cleanly.
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-
-    def listening() -> None:
-        print(f"v2x router: listening on {', '.join(listen)}; Ctrl-C to stop", flush=True)
-
-    try:
-        run_router(listen, stop, on_listening=listening)
-    except zenoh.ZError as error:  # a malformed endpoint, an address in use or not ours
-        message = f"cannot listen on {', '.join(listen)}: {zenoh_error_text(error)}"
-        raise CommandError(message) from None
-    print("v2x router: stopped", flush=True)
-    return 0
-
-
-def bench_argv(args: argparse.Namespace) -> list[str]:
-    """The benchmark's own argv. Everything after NAME reaches it (argparse.REMAINDER) but
-    "--" separators (benchmarks take no positional arguments); a later --out there overrides
-    the one given before NAME, since argparse keeps the last."""
-    extra = [arg for arg in args.extra if arg != "--"]
-    return ["--out", args.out] + (["--quick"] if args.quick else []) + extra
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    module = BENCHMARKS[args.name]
-    argv = bench_argv(args)
-    out = argv[len(argv) - 1 - argv[::-1].index("--out") + 1]  # the last --out wins
-    check_directory(out, f"--out {out}")
-    saved = sys.argv
-    sys.argv = [module] + argv
-    try:
-        runpy.run_module(module, run_name="__main__")
-    except SystemExit as done:
-        return int(done.code or 0)
-    finally:
-        sys.argv = saved
-    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
