@@ -150,30 +150,30 @@ class Channel:
         packet_id = self.next_id
         self.next_id += 1
         size = len(sample.payload)
-        run_time = self.log.run_time
-        self.log.event("offered", id=packet_id, sender=sender, bytes=size, t=run_time(now))
+        self.log.event("offered", id=packet_id, sender=sender, bytes=size, t=self.log.run_time(now))
         admission = self.shaper.offer(packet_id, sender, size, now)
         for drop in admission.evicted:
             del self.held[drop.packet_id]
-            self.log.event(
-                "dropped",
-                reason=drop.reason,
-                id=drop.packet_id,
-                sender=drop.sender,
-                bytes=drop.size_bytes,
-                t=run_time(drop.time),
+            self._log_queue_drop(
+                drop.reason, drop.packet_id, drop.sender, drop.size_bytes, drop.time
             )
         if admission.accepted:
             self.held[packet_id] = _Held(sender, self.rx_prefix + sender, sample)
         else:
-            self.log.event(
-                "dropped",
-                reason=admission.reason,
-                id=packet_id,
-                sender=sender,
-                bytes=size,
-                t=run_time(now),
-            )
+            self._log_queue_drop(admission.reason, packet_id, sender, size, now)
+
+    def _log_queue_drop(
+        self, reason: str, packet_id: int, sender: str, size: int, t: float
+    ) -> None:
+        """A packet the queue refused or evicted, at shaper time t."""
+        self.log.event(
+            "dropped",
+            reason=reason,
+            id=packet_id,
+            sender=sender,
+            bytes=size,
+            t=self.log.run_time(t),
+        )
 
     def _collect(self) -> None:
         for departure in self.shaper.departures(self._shaper_time(self.clock())):
