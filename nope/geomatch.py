@@ -24,7 +24,7 @@ a 3D position, so we use that:
      leaves most of them unmatched; a true pose with few matches usually predicts few
      co-visible objects. So the matches must be at least `min_covisible_share` of the
      smaller of the two expected counts. On the test split this tells true from chance
-     alignments with an AUC of 0.74 at 3 matches and 0.85 at 4 (bench/ceiling.py).
+     alignments with an AUC of 0.75 at 3 matches and 0.84 at 4 (bench/ceiling.py).
    - or, with a `verifier` (fitted at export by `fit_verifier`), both pieces and the
      matches' mean and lowest probability and mean residual go through a logistic model
      of P(the pose is right), and the pair overlaps when that is at least
