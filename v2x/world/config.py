@@ -15,6 +15,39 @@ class ConfigError(ValueError):
 
 
 @dataclass
+class OdometryConfig:
+    """A connected vehicle's own motion sensors: wheel-speed odometer and yaw-rate gyro.
+
+    Defaults are an automotive wheel odometer and MEMS gyro after calibration;
+    docs/world.md (Odometry) gives the model and where the numbers come from.
+    """
+
+    # wheel-speed distance: a scale-factor error drawn once per vehicle (tyre radius,
+    # pressure, load), then white noise whose variance grows with distance travelled
+    wheel_scale_sigma: float = 0.01  # 1 sigma, share of distance
+    wheel_noise_m_per_sqrt_m: float = 0.01  # white noise: sigma = this x sqrt(distance in m)
+    # gyro: a yaw-rate bias drawn once per vehicle (what calibration leaves), white noise
+    gyro_bias_sigma_deg_s: float = 0.02  # 1 sigma
+    gyro_noise_deg_s_per_sqrt_hz: float = 0.008  # rate noise density
+    reference_step: int = 0  # the step whose vehicle frame the odometry is given in
+
+    def validate(self) -> None:
+        for name in (
+            "wheel_noise_m_per_sqrt_m",
+            "gyro_bias_sigma_deg_s",
+            "gyro_noise_deg_s_per_sqrt_hz",
+            "reference_step",
+        ):
+            _check(f"odometry.{name}", getattr(self, name) >= 0, "must be >= 0")
+        # A scale error near 100 % would let the odometer read distance backwards.
+        _check(
+            "odometry.wheel_scale_sigma",
+            0 <= self.wheel_scale_sigma <= 0.2,
+            "must be within [0, 0.2]",
+        )
+
+
+@dataclass
 class WorldConfig:
     # town layout
     blocks_x: int = 4  # building blocks along x
@@ -60,8 +93,11 @@ class WorldConfig:
     appearance_noise_occluded: float = 0.5  # extra noise when fully occluded
     # time
     hz: float = 10.0
+    # the connected vehicles' odometry (a section of its own)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
 
     def validate(self) -> None:
+        self.odometry.validate()
         positive = [
             "blocks_x",
             "blocks_y",
@@ -200,9 +236,14 @@ def _build(kind: type, data: Any, prefix: str) -> Any:
         raise ConfigError(f"configuration section '{prefix.rstrip('.')}' must be an object")
     fields = {f.name: f for f in dataclasses.fields(kind)}
     _reject_unknown(data, set(fields), prefix)
+    defaults = kind()
     values = {}
     for key, value in data.items():
-        expected = type(getattr(kind(), key))
+        default = getattr(defaults, key)
+        if dataclasses.is_dataclass(default):  # a nested section, e.g. world.odometry
+            values[key] = _build(type(default), value, f"{prefix}{key}.")
+            continue
+        expected = type(default)
         if expected is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         if type(value) is not expected:

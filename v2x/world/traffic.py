@@ -117,13 +117,16 @@ class Traffic:
         self.from_node[k] = here
         self.to_node[k] = options[int(self.rng.choice(len(options), p=weights / weights.sum()))]
 
-    def poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """Ground positions [K x 2] and headings [K] of all agents."""
-        start = self.town.nodes[self.from_node]
-        direction = self.town.nodes[self.to_node] - start
+    def poses(self, count: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ground positions [K x 2] and headings [K] of all agents, or of the first `count`
+        (the connected vehicles' odometry needs only theirs, every step)."""
+        agents = slice(None) if count is None else slice(0, count)
+        start = self.town.nodes[self.from_node[agents]]
+        direction = self.town.nodes[self.to_node[agents]] - start
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
         right = np.stack([direction[:, 1], -direction[:, 0]], axis=1)
-        xy = start + self.progress[:, None] * direction + self.offsets[:, None] * right
+        progress, offsets = self.progress[agents], self.offsets[agents]
+        xy = start + progress[:, None] * direction + offsets[:, None] * right
         return xy, np.arctan2(direction[:, 1], direction[:, 0])
 
     def objects(self) -> Objects:

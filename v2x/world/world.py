@@ -12,9 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from nope.graph import ObservationGraph
+from nope.odometry import Odometry
 from nope.pose import quaternion_from_yaw
 from v2x.world.appearance import Encoder, LatentAppearance, ViewedObjects
 from v2x.world.config import WorldConfig
+from v2x.world.odometry import Odometers
 from v2x.world.sensor import Camera, Detections, detect, visible_objects
 from v2x.world.town import Objects, Town
 from v2x.world.traffic import Traffic
@@ -63,6 +65,8 @@ class World:
         self.step_index = 0
         self._objects: Objects | None = None
         self._poses: tuple[np.ndarray, np.ndarray] | None = None
+        self._odometers: Odometers | None = None  # from the odometry's reference step on
+        self._advance_odometry()
 
     @property
     def dt(self) -> float:
@@ -76,7 +80,40 @@ class World:
         for _ in range(count):
             self.traffic.step(self.dt)
             self.step_index += 1
+            self._advance_odometry()
         self._objects = self._poses = None
+
+    def _advance_odometry(self) -> None:
+        """Every step, whatever is queried, so that every copy of the world agrees."""
+        reference = self.config.odometry.reference_step
+        if self.step_index < reference:
+            return
+        xy, yaw = self.traffic.poses(self.num_connected)
+        if self._odometers is None:
+            self._odometers = Odometers(
+                self.config.odometry,
+                self.seed,
+                np.arange(self.num_connected),
+                self.dt,
+                xy,
+                yaw,
+                reference_step=self.step_index,
+            )
+        else:
+            self._odometers.advance(xy, yaw)
+
+    def odometry(self, vehicle: int) -> Odometry:
+        """Connected vehicle `vehicle`'s own estimate of its motion, from its wheel speed and
+        gyro: its pose now in the frame it had at the reference step (config
+        odometry.reference_step), with covariance. Never a global pose."""
+        if not 0 <= vehicle < self.num_connected:
+            raise IndexError(f"vehicle {vehicle} is not one of the {self.num_connected} connected")
+        if self._odometers is None:
+            raise ValueError(
+                f"odometry starts at its reference step {self.config.odometry.reference_step}; "
+                f"the world is at step {self.step_index}"
+            )
+        return self._odometers.odometry(vehicle)
 
     def objects(self) -> Objects:
         """All objects, static and moving, at the current step."""
