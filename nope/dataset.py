@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from nope.graph import ObservationGraph
+from nope.odometry import Odometry
 
 
 @dataclass
@@ -43,7 +44,9 @@ def true_correspondences(ego_ids: np.ndarray, mate_ids: np.ndarray) -> np.ndarra
 # --- on-disk format -----------------------------------------------------------------------
 
 FORMAT_NAME = "nope-v2x-dataset"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 1  # pairs
+SEQUENCE_FORMAT_VERSION = 2  # pairs that form tracks, with every view's odometry
+READABLE_VERSIONS = (FORMAT_VERSION, SEQUENCE_FORMAT_VERSION)
 SPLITS = ("train", "test")
 
 # Arrays of one shard file, with dtype and shape; N_total = sum of nodes over all views.
@@ -65,6 +68,27 @@ SHARD_ARRAYS = {
 }
 
 
+# The arrays a version-2 shard adds; T = tracks in the shard.
+SEQUENCE_ARRAYS = {
+    "track_offsets": ("int64", "[T+1]"),  # pairs of track t are rows offsets[t]:offsets[t+1]
+    "view_odometry_reference": ("int32", "[V]"),  # the step the odometry is relative to
+    "view_odometry": ("float64", "[V x 3]"),  # x, y, yaw in the frame of the reference step
+    "view_odometry_covariance": ("float64", "[V x 3 x 3]"),
+}
+
+
+@dataclass
+class Track:
+    """Consecutive steps of one (ego, teammate) couple: a pair and both odometries per step."""
+
+    pairs: list[PairRecord]
+    steps: np.ndarray  # [L] world step of each pair, consecutive
+    ego_vehicle: int
+    mate_vehicle: int
+    ego_odometry: list[Odometry]
+    mate_odometry: list[Odometry]
+
+
 class DatasetError(ValueError):
     """A dataset on disk is missing, incomplete or corrupt; the message says what and where."""
 
@@ -74,6 +98,36 @@ class Shard:
     """One shard in memory: the arrays of SHARD_ARRAYS."""
 
     arrays: dict[str, np.ndarray]
+
+    @property
+    def has_tracks(self) -> bool:
+        return "track_offsets" in self.arrays
+
+    @property
+    def num_tracks(self) -> int:
+        return len(self.arrays["track_offsets"]) - 1 if self.has_tracks else 0
+
+    def odometry(self, view: int) -> Odometry:
+        a = self.arrays
+        return Odometry(
+            reference_step=int(a["view_odometry_reference"][view]),
+            step=int(a["view_step"][view]),
+            pose=a["view_odometry"][view],
+            covariance=a["view_odometry_covariance"][view],
+        )
+
+    def track(self, t: int) -> Track:
+        a = self.arrays
+        rows = range(int(a["track_offsets"][t]), int(a["track_offsets"][t + 1]))
+        views = a["pair_views"][list(rows)]
+        return Track(
+            pairs=[self.pair(k) for k in rows],
+            steps=a["view_step"][views[:, 0]].astype(np.int64),
+            ego_vehicle=int(a["view_vehicle"][views[0, 0]]) if len(rows) else -1,
+            mate_vehicle=int(a["view_vehicle"][views[0, 1]]) if len(rows) else -1,
+            ego_odometry=[self.odometry(int(v)) for v in views[:, 0]],
+            mate_odometry=[self.odometry(int(v)) for v in views[:, 1]],
+        )
 
     @property
     def num_pairs(self) -> int:
@@ -109,9 +163,10 @@ class Shard:
             hard_negative=bool(a["pair_hard_negative"][k]),
         )
 
-    def validate(self, name: str, feature_dim: int) -> None:
+    def validate(self, name: str, feature_dim: int, version: int = FORMAT_VERSION) -> None:
         a = self.arrays
-        for key, (dtype, _) in SHARD_ARRAYS.items():
+        expected = SHARD_ARRAYS | (SEQUENCE_ARRAYS if version == SEQUENCE_FORMAT_VERSION else {})
+        for key, (dtype, _) in expected.items():
             if key not in a:
                 raise DatasetError(f"{name}: array '{key}' is missing")
             if a[key].dtype != np.dtype(dtype):
@@ -147,6 +202,32 @@ class Shard:
             raise DatasetError(f"{name}: pair_views index a view that does not exist")
         if not np.isfinite(a["positions"]).all():
             raise DatasetError(f"{name}: positions contain NaN or infinity")
+        if version == SEQUENCE_FORMAT_VERSION:
+            self._validate_tracks(name, views, pairs)
+
+    def _validate_tracks(self, name: str, views: int, pairs: int) -> None:
+        a = self.arrays
+        for key, shape in {
+            "view_odometry_reference": (views,),
+            "view_odometry": (views, 3),
+            "view_odometry_covariance": (views, 3, 3),
+        }.items():
+            if a[key].shape != shape:
+                raise DatasetError(
+                    f"{name}: array '{key}' has shape {a[key].shape}, expected {shape}"
+                )
+        offsets = a["track_offsets"]
+        if len(offsets) < 1 or offsets[0] != 0 or offsets[-1] != pairs:
+            raise DatasetError(f"{name}: track_offsets do not partition the {pairs} pairs")
+        if np.any(np.diff(offsets) < 1):
+            raise DatasetError(f"{name}: a track is empty or track_offsets decrease")
+        steps = a["view_step"][a["pair_views"][:, 0]] if pairs else np.zeros(0)
+        starts = set(offsets[:-1].tolist())
+        for k in range(1, pairs):
+            if k not in starts and steps[k] != steps[k - 1] + 1:
+                raise DatasetError(f"{name}: pair {k} is not one step after pair {k - 1}")
+        if not np.isfinite(a["view_odometry"]).all():
+            raise DatasetError(f"{name}: view_odometry contains NaN or infinity")
 
 
 class Dataset:
@@ -160,6 +241,7 @@ class Dataset:
                 f"{self.path}: no split '{split}' (has {', '.join(self.meta['splits'])})"
             )
         self.split = split
+        self.version = int(self.meta["version"])
         self.feature_dim = int(self.meta["feature_dim"])
         self.shard_entries = self.meta["splits"][split]["shards"]
         counts = [int(s["pairs"]) for s in self.shard_entries]
@@ -172,7 +254,8 @@ class Dataset:
     def shard(self, index: int) -> Shard:
         if self._cache is None or self._cache[0] != index:
             entry = self.shard_entries[index]
-            self._cache = (index, load_shard(self.path / entry["file"], self.feature_dim))
+            shard = load_shard(self.path / entry["file"], self.feature_dim, self.version)
+            self._cache = (index, shard)
             if self._cache[1].num_pairs != int(entry["pairs"]):
                 raise DatasetError(
                     f"{self.path / entry['file']}: holds "
@@ -201,6 +284,17 @@ class Dataset:
             for k in range(shard.num_pairs):
                 yield shard.pair(k)
 
+    def tracks(self) -> Iterator[Track]:
+        """Every track of the split, in order; a dataset of pairs (version 1) has none."""
+        if self.version != SEQUENCE_FORMAT_VERSION:
+            raise DatasetError(
+                f"{self.path} holds pairs, not tracks (format version {self.version}); "
+                "make one with `v2x dataset --sequences`"
+            )
+        for shard in self.shards():
+            for t in range(shard.num_tracks):
+                yield shard.track(t)
+
 
 def read_meta(path: Path) -> dict:
     meta_path = Path(path) / "meta.json"
@@ -217,10 +311,10 @@ def read_meta(path: Path) -> dict:
         raise DatasetError(f"{meta_path} is corrupt: {error}") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         raise DatasetError(f"{meta_path} is not a {FORMAT_NAME} meta file")
-    if meta.get("version") != FORMAT_VERSION:
+    if meta.get("version") not in READABLE_VERSIONS:
         raise DatasetError(
             f"{meta_path}: format version {meta.get('version')} is not "
-            f"supported (this reader knows version {FORMAT_VERSION})"
+            f"supported (this reader knows versions {', '.join(map(str, READABLE_VERSIONS))})"
         )
     try:
         int(meta["feature_dim"])
@@ -232,7 +326,7 @@ def read_meta(path: Path) -> dict:
     return meta
 
 
-def load_shard(path: Path, feature_dim: int) -> Shard:
+def load_shard(path: Path, feature_dim: int, version: int = FORMAT_VERSION) -> Shard:
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {key: data[key] for key in data.files}
@@ -241,7 +335,7 @@ def load_shard(path: Path, feature_dim: int) -> Shard:
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
         raise DatasetError(f"shard file {path} is corrupt: {error}") from None
     shard = Shard(arrays)
-    shard.validate(str(path), feature_dim)
+    shard.validate(str(path), feature_dim, version)
     return shard
 
 
@@ -249,7 +343,14 @@ class DatasetWriter:
     """Writes a dataset shard by shard into a temporary directory, then moves it into place,
     so an interrupted run never leaves something that looks like a complete dataset."""
 
-    def __init__(self, path: str | Path, feature_dim: int, config: dict, overwrite: bool = False):
+    def __init__(
+        self,
+        path: str | Path,
+        feature_dim: int,
+        config: dict,
+        overwrite: bool = False,
+        version: int = FORMAT_VERSION,
+    ):
         self.path = Path(path)
         self.replaces = False
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
@@ -264,7 +365,7 @@ class DatasetWriter:
         self.staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
         self.meta = {
             "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
+            "version": version,
             "feature_dim": feature_dim,
             "config": config,
             "splits": {s: {"pairs": 0, "shards": []} for s in SPLITS},
@@ -273,8 +374,9 @@ class DatasetWriter:
     def add_shard(self, split: str, arrays: dict[str, np.ndarray], **info) -> None:
         index = len(self.meta["splits"][split]["shards"])
         name = f"{split}/shard-{index:05d}.npz"
-        arrays = {k: np.asarray(v, dtype=SHARD_ARRAYS[k][0]) for k, v in arrays.items()}
-        Shard(arrays).validate(name, self.meta["feature_dim"])
+        dtypes = SHARD_ARRAYS | SEQUENCE_ARRAYS
+        arrays = {k: np.asarray(v, dtype=dtypes[k][0]) for k, v in arrays.items()}
+        Shard(arrays).validate(name, self.meta["feature_dim"], self.meta["version"])
         (self.staging / split).mkdir(exist_ok=True)
         np.savez(self.staging / name, **arrays)
         pairs = len(arrays["pair_views"])

@@ -8,14 +8,19 @@ of that estimate. The sender's odometry travels in every packet (docs/wire-forma
 vehicle's own odometry model is v2x.world.odometry (docs/world.md).
 
 Two odometry readings of one vehicle with the same reference give its motion between
-them (`Odometry.increment`). Their covariances are cumulative since the reference; for a
-random walk with independent increments, the covariance of the motion between two
-readings, in the reference frame, is the later one minus the earlier one, which
-`increment` rotates into the earlier reading's frame.
+them (`Odometry.increment`). Their covariances are cumulative since the reference, and the
+difference of two of them is not the covariance of the motion between them: a scale error
+and a gyro bias that stay constant for a run make the errors of successive steps
+correlated, so the motion over 0.1 s is known far better than the difference says in some
+directions and worse in others. `increment` therefore gives the motion's covariance from
+the odometer's noise model (`OdometryNoise`, the defaults of v2x.world's OdometryConfig):
+along the track the scale error and the distance noise, across it and in yaw the gyro's
+bias and noise over the interval.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +28,48 @@ import numpy as np
 from nope.pose import quaternion_from_yaw, quaternion_to_matrix
 
 SE2_DIM = 3  # x, y, yaw
+STEP_HZ = 10.0  # world steps per second
+# The smallest standard deviations an increment is given, so that a vehicle standing still
+# (no distance, hence no distance error) still has an invertible covariance.
+MIN_SIGMA_M = 1e-3
+MIN_SIGMA_RAD = 1e-5
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """A wheel-speed odometer and a yaw-rate gyro after calibration (docs/world.md,
+    Odometry): the noise the world simulates, and what a receiver assumes of a sender."""
+
+    # wheel-speed distance: a scale error drawn once per vehicle (tyre radius, pressure,
+    # load), then white noise whose variance grows with the distance travelled
+    wheel_scale_sigma: float = 0.01  # 1 sigma, share of distance
+    wheel_noise_m_per_sqrt_m: float = 0.01  # white noise: sigma = this x sqrt(distance in m)
+    # gyro: a yaw-rate bias drawn once per vehicle (what calibration leaves), white noise
+    gyro_bias_sigma_deg_s: float = 0.02  # 1 sigma
+    gyro_noise_deg_s_per_sqrt_hz: float = 0.008  # rate noise density
+
+    def increment_covariance(self, motion: np.ndarray, seconds: float) -> np.ndarray:
+        """[3 x 3] covariance of a measured motion [3] (in the frame it started from) that
+        took `seconds`: along the track the scale error and the distance noise; in yaw the
+        gyro's bias and noise over the interval; across the track the yaw error's effect
+        on the way (the midpoint rule's half of it), correlated with the yaw error."""
+        distance = math.hypot(float(motion[0]), float(motion[1]))
+        along = (self.wheel_scale_sigma * distance) ** 2
+        along += self.wheel_noise_m_per_sqrt_m**2 * distance
+        bias, noise = (
+            math.radians(self.gyro_bias_sigma_deg_s),
+            math.radians(self.gyro_noise_deg_s_per_sqrt_hz),
+        )
+        yaw = (bias * seconds) ** 2 + noise**2 * seconds
+        local = np.array(
+            [
+                [along + MIN_SIGMA_M**2, 0.0, 0.0],
+                [0.0, distance**2 / 4 * yaw + MIN_SIGMA_M**2, distance / 2 * yaw],
+                [0.0, distance / 2 * yaw, yaw + MIN_SIGMA_RAD**2],
+            ]
+        )
+        heading = math.atan2(float(motion[1]), float(motion[0])) if distance > 0 else 0.0
+        return rotate_covariance(local, -heading)  # (along, across) onto (x, y)
 
 
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
@@ -77,17 +124,17 @@ class Odometry:
     pose: np.ndarray  # [3] x, y (m), yaw (rad)
     covariance: np.ndarray  # [3 x 3] of (x, y, yaw), in the reference frame
 
-    def increment(self, later: Odometry) -> tuple[np.ndarray, np.ndarray]:
+    def increment(
+        self, later: Odometry, noise: OdometryNoise | None = None, hz: float = STEP_HZ
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The motion from this reading to a later one of the same vehicle and reference:
-        the later pose in this one's frame [3], and its covariance [3 x 3] in that frame."""
+        the later pose in this one's frame [3], and its covariance [3 x 3] in that frame
+        from the odometer's noise model (steps at `hz` give the interval's length)."""
         if later.reference_step != self.reference_step:
             raise ValueError(
                 f"odometry of reference steps {self.reference_step} and "
                 f"{later.reference_step} cannot be compared"
             )
-        grown = later.covariance - self.covariance
-        # Cumulative covariances never shrink; rounding in the packet's float32 may make a
-        # tiny negative eigenvalue, which would not be a covariance.
-        values, vectors = np.linalg.eigh((grown + grown.T) / 2)
-        grown = (vectors * np.maximum(values, 0.0)) @ vectors.T
-        return between(self.pose, later.pose), rotate_covariance(grown, float(self.pose[2]))
+        motion = between(self.pose, later.pose)
+        seconds = abs(later.step - self.step) / hz
+        return motion, (noise or OdometryNoise()).increment_covariance(motion, seconds)

@@ -32,14 +32,26 @@ def test_a_quarter_turn():
     assert wrap_angle(3 * np.pi) == pytest.approx(-np.pi)
 
 
-def test_increment_between_two_readings():
-    cov_a = np.diag([0.01, 0.01, 1e-4])
-    cov_b = np.diag([0.05, 0.02, 4e-4])
-    a = Odometry(0, 10, np.array([10.0, 0.0, np.pi / 2]), cov_a)
-    b = Odometry(0, 20, np.array([10.0, 5.0, np.pi / 2]), cov_b)
+def test_increment_covariance_follows_the_noise_model():
+    from nope.odometry import MIN_SIGMA_M, OdometryNoise
+
+    noise = OdometryNoise()
+    zero = np.zeros((3, 3))
+    a = Odometry(0, 10, np.array([10.0, 0.0, np.pi / 2]), zero)
+    b = Odometry(0, 20, np.array([10.0, 5.0, np.pi / 2]), zero)  # 1 s, 5 m straight ahead
     motion, covariance = a.increment(b)
-    np.testing.assert_allclose(motion, [5.0, 0.0, 0.0], atol=1e-12)  # 5 m straight ahead
-    # the growth (0.04, 0.01) in the reference frame is (0.01, 0.04) in a's turned frame
-    np.testing.assert_allclose(np.diag(covariance), [0.01, 0.04, 3e-4], atol=1e-12)
+    np.testing.assert_allclose(motion, [5.0, 0.0, 0.0], atol=1e-12)
+    along = (noise.wheel_scale_sigma * 5) ** 2 + noise.wheel_noise_m_per_sqrt_m**2 * 5
+    yaw = (
+        np.radians(noise.gyro_bias_sigma_deg_s) ** 2
+        + np.radians(noise.gyro_noise_deg_s_per_sqrt_hz) ** 2
+    )
+    assert covariance[0, 0] == pytest.approx(along, rel=1e-3)
+    assert covariance[2, 2] == pytest.approx(yaw, rel=1e-3)
+    across = 25 / 4 * yaw + MIN_SIGMA_M**2  # the midpoint rule, and the floor
+    assert covariance[1, 1] == pytest.approx(across, rel=1e-6)
+    assert np.all(np.linalg.eigvalsh(covariance) > 0)  # invertible, even when standing
+    _, still = a.increment(Odometry(0, 11, a.pose, zero))
+    assert np.all(np.linalg.eigvalsh(still) > 0)
     with pytest.raises(ValueError, match="reference steps"):
-        a.increment(Odometry(5, 20, b.pose, cov_b))
+        a.increment(Odometry(5, 20, b.pose, zero))

@@ -55,10 +55,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("dataset", help="generate a dataset of observation pairs")
+    p = sub.add_parser("dataset", help="generate a dataset of observation pairs, or of tracks")
     p.add_argument("--out", required=True, help="new directory to write")
+    p.add_argument("--pairs", type=positive_int, help="number of pairs (train + test)")
     p.add_argument(
-        "--pairs", type=positive_int, required=True, help="number of pairs (train + test)"
+        "--sequences",
+        action="store_true",
+        help="tracks instead of pairs: consecutive steps of (ego, teammate) couples, with "
+        "odometry (format version 2)",
+    )
+    p.add_argument("--tracks", type=positive_int, help="with --sequences: tracks (train + test)")
+    p.add_argument(
+        "--track-steps",
+        type=positive_int,
+        help="with --sequences: steps per track (default: SequenceConfig's, 100 = 10 s)",
     )
     p.add_argument("--seed", type=int, default=0, help="dataset seed (towns derive from it)")
     p.add_argument("--config", help="JSON file overriding the default world and sampling")

@@ -51,11 +51,17 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from v2x.pairs import generate
     from v2x.world import DatasetConfig
 
+    if args.sequences != (args.tracks is not None) or args.sequences == (args.pairs is not None):
+        raise CommandError("give either --pairs N, or --sequences with --tracks N")
+    if args.track_steps is not None and not args.sequences:
+        raise CommandError("--track-steps needs --sequences")
     config = DatasetConfig.load(args.config) if args.config else DatasetConfig()
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out}: exists and is not a directory")
     check_directory(out.parent, f"--out {out}")
+    if args.sequences:
+        return _dataset_of_tracks(args, config)
     with tqdm(total=args.pairs, unit="pair", desc="dataset", disable=args.quiet) as bar:
         path = generate(
             config,
@@ -67,6 +73,34 @@ def cmd_dataset(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
         )
     print(f"wrote {args.pairs} pairs to {path}")
+    return 0
+
+
+def _dataset_of_tracks(args: argparse.Namespace, config) -> int:
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from v2x.sequences import SequenceConfig, generate_tracks
+
+    sequences = SequenceConfig()
+    if args.track_steps is not None:
+        sequences = replace(sequences, track_steps=args.track_steps)
+    try:
+        with tqdm(total=args.tracks, unit="track", desc="dataset", disable=args.quiet) as bar:
+            path = generate_tracks(
+                config,
+                sequences,
+                args.out,
+                args.tracks,
+                args.seed,
+                workers=args.workers,
+                progress=bar.update,
+                overwrite=args.overwrite,
+            )
+    except (RuntimeError, ValueError) as error:  # a world too sparse, a bad setting
+        raise CommandError(str(error)) from None
+    print(f"wrote {args.tracks} tracks of {sequences.track_steps} steps to {path}")
     return 0
 
 

@@ -9,6 +9,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from nope.odometry import OdometryNoise
+
+ODOMETRY_NOISE = OdometryNoise()
+
 
 class ConfigError(ValueError):
     """A configuration key is unknown or a value is invalid; the message names it."""
@@ -22,13 +26,13 @@ class OdometryConfig:
     docs/world.md (Odometry) gives the model and where the numbers come from.
     """
 
-    # wheel-speed distance: a scale-factor error drawn once per vehicle (tyre radius,
-    # pressure, load), then white noise whose variance grows with distance travelled
-    wheel_scale_sigma: float = 0.01  # 1 sigma, share of distance
-    wheel_noise_m_per_sqrt_m: float = 0.01  # white noise: sigma = this x sqrt(distance in m)
+    # The noise model's defaults are nope.odometry.OdometryNoise's, which receivers assume.
+    # wheel-speed distance: a scale-factor error drawn once per vehicle, then white noise
+    wheel_scale_sigma: float = ODOMETRY_NOISE.wheel_scale_sigma  # 1 sigma, share of distance
+    wheel_noise_m_per_sqrt_m: float = ODOMETRY_NOISE.wheel_noise_m_per_sqrt_m  # x sqrt(m)
     # gyro: a yaw-rate bias drawn once per vehicle (what calibration leaves), white noise
-    gyro_bias_sigma_deg_s: float = 0.02  # 1 sigma
-    gyro_noise_deg_s_per_sqrt_hz: float = 0.008  # rate noise density
+    gyro_bias_sigma_deg_s: float = ODOMETRY_NOISE.gyro_bias_sigma_deg_s  # 1 sigma
+    gyro_noise_deg_s_per_sqrt_hz: float = ODOMETRY_NOISE.gyro_noise_deg_s_per_sqrt_hz
     reference_step: int = 0  # the step whose vehicle frame the odometry is given in
 
     def validate(self) -> None:
