@@ -29,9 +29,11 @@ import numpy as np
 
 from codec import DecodeError, Packet, decode, encode, fit_pca_codebook, fit_pq_codebook
 from nope.graph import ObservationGraph
+from nope.odometry import Odometry
 
 HEADER = struct.Struct("<4sBHIIQBHHHI")
-KEYS = ["pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges", "x", ""]
+ODOMETRY_RECORD = struct.Struct("<II9f")  # docs/wire-format.md 4.3
+KEYS = ["pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges", "odo", "x", ""]
 DTYPES = ["<i2", "<i4", "|u1", "<u2", "|i1", "<f4", "<f2", "<f8", "|O", "<U3", "|b1", "", "x"]
 
 
@@ -45,6 +47,14 @@ def _graph(rng: np.random.Generator, n: int, d: int) -> ObservationGraph:
         rng.integers(0, rng.choice([10, 300]), n),  # 300 forces uint16 class ids
         rng.uniform(0, 1, n),
     )
+
+
+def _odometry(rng: np.random.Generator) -> Odometry:
+    """A valid odometry: a random pose and a covariance J J^T of rank 0 to 3."""
+    factor = rng.normal(size=(3, int(rng.integers(0, 4)))) * rng.choice([1e-3, 1.0, 1e3])
+    start = int(rng.integers(0, 2**32))
+    steps = sorted([start, int(rng.integers(start, 2**32))])
+    return Odometry(*steps, rng.uniform(-1e4, 1e4, 3), factor @ factor.T)
 
 
 def seal(without_crc: bytes) -> bytes:
@@ -82,6 +92,7 @@ class Fuzzer:
                     send_edges=i % 4 == 0,
                     sender_id=i,
                     seq=i * 7,
+                    odometry=_odometry(rng) if i % 5 == 0 else None,
                 )
             )
         self.mutators: list[tuple[str, Callable[[], bytes]]] = [
@@ -111,7 +122,7 @@ class Fuzzer:
         values = {
             "magic": b"NOPG",
             "version": 1,
-            "flags": r.choice([0, 0, 1, 2, 3, r.randrange(65536)]),
+            "flags": r.choice([0, 0, 1, 2, 3, 4, 5, 6, 7, r.randrange(65536)]),
             "sender": r.randrange(2**32),
             "seq": r.randrange(2**32),
             "stamp": r.randrange(2**64),
@@ -228,6 +239,26 @@ class Fuzzer:
             entry[r.choice(["dtype", "shape", "data", "extra"])] = self._value(2)
         return entry
 
+    def _odometry_value(self) -> object:
+        """An "odo" value: mostly a record of plausible or hostile numbers, sometimes not
+        44 bytes, sometimes not a bin at all."""
+        r = self.random
+        kind = r.randrange(6)
+        if kind == 0:
+            return self._bytes(44)
+        if kind == 1:
+            return self._bytes(r.choice([0, 43, 45, r.randrange(100)]))
+        if kind == 2:
+            return self._value()
+        special = [0.0, -0.0, 1.0, -1.0, 1e-45, 1e-38, 3.4e38, float("nan"), float("inf")]
+        steps = [r.randrange(2**32) for _ in range(2)]
+        if r.random() < 0.7:
+            steps.sort()
+        values = [r.choice(special) if r.random() < 0.2 else r.uniform(-2, 2) for _ in range(9)]
+        for i in (3, 6, 8):  # variances: mostly non-negative
+            values[i] = abs(values[i]) if r.random() < 0.9 else values[i]
+        return ODOMETRY_RECORD.pack(*steps, *values)
+
     def grammar_body(self) -> bytes:
         """Half near-valid bodies (right keys for the quantizer, mostly right arrays), half
         looser ones, so that both the shallow and the deep checks get exercised."""
@@ -250,7 +281,7 @@ class Fuzzer:
         specs = {"pos": ("<i2", [n, 3]), "cls": ("|u1", [n]), "conf": ("|u1", [n]), "feat": feat}
         if qid in (3, 4):
             specs["scale"] = ("<f4", [n])
-        flags = r.choice([0, 1, 2, 3])
+        flags = r.choice([0, 1, 2, 3, 4, 5, 6, 7])
         if flags & 1:
             specs["edges"] = ("<u2", [r.randrange(4), 2])
         if flags & 2:
@@ -265,6 +296,8 @@ class Fuzzer:
                 body[key] = self._array(n, d) if r.random() < 0.85 else self._value()
         if flags & 2:
             body["n0"] = r.choice([n + 1, n + 5, n, 70000, True])
+        if flags & 4 or r.random() < 0.05:  # now and then the key without the flag
+            body["odo"] = self._odometry_value()
         if qid == 7:
             fingerprint = self.pq.fingerprint
             body["cb"] = r.choice([fingerprint, fingerprint, fingerprint ^ 1, -1, "cb", None])
@@ -301,6 +334,19 @@ def _assert_sane(packet: Packet) -> None:
     edges = graph.edges
     assert edges.ndim == 2 and edges.shape[1] == 2
     assert len(edges) == 0 or (edges.min() >= 0 and edges.max() < n)
+    odometry = packet.odometry
+    assert (odometry is not None) == bool(packet.flags & 4)
+    if odometry is not None:
+        assert 0 <= odometry.reference_step <= odometry.step < 2**32
+        assert odometry.pose.shape == (3,) and np.isfinite(odometry.pose).all()
+        covariance = odometry.covariance
+        assert covariance.shape == (3, 3) and np.isfinite(covariance).all()
+        assert (covariance == covariance.T).all() and (np.diag(covariance) >= 0).all()
+        sigma = np.sqrt(np.diag(covariance))
+        scale = np.where(sigma > 0, sigma, 1.0)
+        correlation = covariance / np.outer(scale, scale)
+        np.fill_diagonal(correlation, 1.0)
+        assert np.linalg.eigvalsh(correlation).min() > -2e-6  # the rule's -2^-20, rounded
 
 
 def main(argv: list[str] | None = None) -> int:

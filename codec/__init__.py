@@ -4,6 +4,12 @@
     packet = encode(graph, budget=4000, sender_id=7, seq=1, timestamp_ns=t)
     received = decode(packet)  # Packet; received.graph is an ObservationGraph
 
+A packet can also carry the sender's odometry (nope.odometry.Odometry), 50 bytes that
+count in the budget and are never dropped:
+
+    packet = encode(graph, budget=4000, odometry=odometry)
+    decode(packet).odometry  # the Odometry, float32-exact; None when none was sent
+
 Shared codebooks (PCA or product quantization) add compact quantizers:
 
     pq = fit_pq_codebook(train_features, subvectors=48, codebook_id=2)

@@ -19,6 +19,7 @@ import numpy as np
 
 from codec.codebook import CODEBOOKS, AnyCodebook, PQCodebook
 from codec.encoder import dequantize_positions
+from codec.odometry import unpack_odometry
 from codec.quantizers import QUANTIZER_NAMES, dequantize, layout, normalize_rows
 from codec.wire import (
     CRC,
@@ -32,8 +33,10 @@ from codec.wire import (
     Flag,
 )
 from nope.graph import ObservationGraph
+from nope.odometry import Odometry
 
-EDGES, DROPPED = int(Flag.EDGES), int(Flag.DROPPED)  # plain ints: IntFlag ops cost ~5 us each
+# plain ints: IntFlag ops cost ~5 us each
+EDGES, DROPPED, ODOMETRY = int(Flag.EDGES), int(Flag.DROPPED), int(Flag.ODOMETRY)
 ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
 MAX_BODY_KEYS = 16
 CONFIDENCE_TABLE = np.arange(256, dtype=np.float32) / np.float32(255)  # wire byte -> float32
@@ -58,6 +61,7 @@ class Packet:
     graph: ObservationGraph
     node_index: np.ndarray  # [N] int64 index of each node in the sender's graph
     original_num_nodes: int  # node count of the sender's graph before dropping
+    odometry: Odometry | None = None  # the sender's odometry (flag ODOMETRY), else None
 
     @property
     def dropped(self) -> bool:
@@ -153,6 +157,8 @@ def _expected_keys(quantizer: str, scalar: str | None, flags: int) -> frozenset[
         keys |= {"idx", "n0"}
     if flags & EDGES:
         keys.add("edges")
+    if flags & ODOMETRY:
+        keys.add("odo")
     return frozenset(keys)
 
 
@@ -195,7 +201,8 @@ def decode(
     max_nodes and max_dim bound what a packet may make us allocate. Without flag EDGES the
     graph's edges are delaunay_edges of the decoded positions, which ObservationGraph builds
     when first asked for (the sender's edges are the same function of the same numbers; see
-    docs/wire-format.md).
+    docs/wire-format.md). With flag ODOMETRY the sender's odometry record is checked
+    (docs/wire-format.md, 4.3) and returned as `Packet.odometry`.
     """
     if not isinstance(data, bytes | bytearray | memoryview):
         raise DecodeError(f"expected bytes, got {type(data).__name__}")
@@ -287,6 +294,12 @@ def decode(
         if (np.diff(pairs[:, 0] * n + pairs[:, 1]) <= 0).any():
             raise DecodeError("edges must be sorted and unique")
         edges = pairs
+
+    odometry = None
+    if flags & ODOMETRY:
+        odometry = unpack_odometry(body["odo"])
+        if isinstance(odometry, str):  # why the record is invalid
+            raise DecodeError(odometry)
     # Every array is already in the graph's dtype and shape, checked above; with edges=None
     # the graph builds delaunay_edges(positions) when first asked for.
     graph = ObservationGraph.from_checked(
@@ -303,4 +316,5 @@ def decode(
         graph,
         node_index,
         original,
+        odometry,
     )

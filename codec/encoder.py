@@ -17,6 +17,7 @@ import msgpack
 import numpy as np
 
 from codec.codebook import AnyCodebook, Codebook, PQCodebook
+from codec.odometry import ODOMETRY_BYTES, pack_odometry
 from codec.quantizers import (
     CODEBOOK_QUANTIZERS,
     FIDELITY_ORDER,
@@ -32,13 +33,15 @@ from codec.wire import (
     MAX_NODES_WIRE,
     VERSION,
     Entry,
+    FixedBin,
     Flag,
     pack_array,
     packet_size,
 )
 from nope.graph import ObservationGraph, delaunay_edges
+from nope.odometry import Odometry
 
-EDGES, DROPPED = int(Flag.EDGES), int(Flag.DROPPED)
+EDGES, DROPPED, ODOMETRY = int(Flag.EDGES), int(Flag.DROPPED), int(Flag.ODOMETRY)
 INT16_CM = 32767  # |position| <= 327.67 m travels as int16 cm, beyond that as int32 cm
 INT32_CM = 2**31 - 1
 
@@ -168,10 +171,17 @@ def _books(codebook: AnyCodebook | Sequence[AnyCodebook] | None) -> Books:
 class _Planner:
     """Body layouts and exact sizes for (quantizer, number of kept nodes) candidates."""
 
-    def __init__(self, nodes: _Nodes, books: Books | AnyCodebook | None, send_edges: bool) -> None:
+    def __init__(
+        self,
+        nodes: _Nodes,
+        books: Books | AnyCodebook | None,
+        send_edges: bool,
+        send_odometry: bool = False,
+    ) -> None:
         self.nodes = nodes
         self.books = books if isinstance(books, dict) else _books(books)
         self.send_edges = send_edges
+        self.send_odometry = send_odometry  # every layout then carries the "odo" record
         self._edges: dict[int, np.ndarray] = {}  # by kept count: Delaunay is the costly part
 
     def edges(self, n: int) -> np.ndarray:
@@ -192,7 +202,7 @@ class _Planner:
             features = (quantizer, nodes.dim, None)
         edges = len(self.edges(n)) if self.send_edges else None
         dropped_from = nodes.count if n < nodes.count else None
-        return _entries(*features, n, *nodes.wide(n), dropped_from, edges)
+        return _entries(*features, n, *nodes.wide(n), dropped_from, edges, self.send_odometry)
 
     def size(self, quantizer: str, n: int) -> int:
         """Exact packet length, by arithmetic (plus a triangulation when edges are sent)."""
@@ -216,10 +226,12 @@ def _entries(
     wide_cls: bool,
     dropped_from: int | None,
     edges: int | None,
+    odometry: bool = False,
 ) -> tuple[Entry, ...]:
     """Body layout of n nodes: features as `scalar` ("pq": PQ codes) of `width` per node,
     with the codebook `fingerprint` (None without one), the node list when they are the
-    kept ones of `dropped_from` nodes, and `edges` edges when they are sent."""
+    kept ones of `dropped_from` nodes, `edges` edges when they are sent, and the odometry
+    record when `odometry` (a fixed length: it never depends on the values)."""
     entries: list[Entry] = [
         ("pos", ("<i4" if wide_pos else "<i2", (n, 3))),
         ("cls", ("<u2" if wide_cls else "|u1", (n,))),
@@ -235,6 +247,8 @@ def _entries(
         entries += [("idx", ("<u2", (n,))), ("n0", dropped_from)]
     if edges is not None:
         entries.append(("edges", ("<u2", (edges, 2))))
+    if odometry:
+        entries.append(("odo", FixedBin(ODOMETRY_BYTES)))
     return tuple(entries)
 
 
@@ -334,6 +348,7 @@ def _write(
     sender_id: int,
     seq: int,
     timestamp_ns: int,
+    odometry_record: bytes | None,
 ) -> bytes:
     kept = nodes.kept(plan.num_kept)
     features = nodes.features[kept]
@@ -354,10 +369,14 @@ def _write(
     if plan.edges is not None:
         flags |= EDGES
         arrays["edges"] = plan.edges
+    if odometry_record is not None:
+        flags |= ODOMETRY
     body: dict[str, object] = {}
     for key, value in plan.entries:
         if isinstance(value, int):
             body[key] = value
+        elif isinstance(value, FixedBin):
+            body[key] = odometry_record  # the only fixed-length bin; its length is checked below
         else:
             body[key] = pack_array(arrays[key], value)
     body_bytes = msgpack.packb(body, use_bin_type=True)
@@ -391,6 +410,7 @@ def encode(
     quantizer: str | None = None,
     codebook: AnyCodebook | Sequence[AnyCodebook] | None = None,
     send_edges: bool = False,
+    odometry: Odometry | None = None,
 ) -> bytes:
     """One packet for `graph`, at most `budget` bytes long (no limit when budget is None).
 
@@ -399,20 +419,24 @@ def encode(
     "pq" are candidates only when their codebook is given); when none does, nodes are
     dropped (lowest confidence, then farthest, then highest index first) under the most
     compact one (fewest bytes per node). A fixed quantizer drops nodes the same way.
-    send_edges=True adds the Delaunay edges of the sent positions (flag EDGES). Raises
-    ValueError for invalid input or a budget below the smallest possible packet. Same
-    input, same bytes.
+    send_edges=True adds the Delaunay edges of the sent positions (flag EDGES).
+    odometry: the sender's own odometry (flag ODOMETRY, body key "odo", a fixed 50 bytes
+    more); it counts in the budget and always stays when nodes are dropped. Raises
+    ValueError for invalid input (an odometry a decoder would refuse included) or a budget
+    below the smallest possible packet. Same input, same bytes.
     """
     _check_uint("sender_id", sender_id, 32)
     _check_uint("seq", seq, 32)
     _check_uint("timestamp_ns", timestamp_ns, 64)
     if budget is not None and not isinstance(budget, int | np.integer):
         raise ValueError(f"budget must be an integer or None, got {budget!r}")
+    odometry_record = None if odometry is None else pack_odometry(odometry)
     nodes = _Nodes(graph)
     books = _books(codebook)
     candidates = _candidates(quantizer, books, nodes.dim)
-    plan = _choose(_Planner(nodes, books, send_edges), candidates, budget)
-    return _write(nodes, plan, books, sender_id, seq, timestamp_ns)
+    planner = _Planner(nodes, books, send_edges, odometry_record is not None)
+    plan = _choose(planner, candidates, budget)
+    return _write(nodes, plan, books, sender_id, seq, timestamp_ns, odometry_record)
 
 
 def encoded_size(
@@ -420,22 +444,31 @@ def encoded_size(
     quantizer: str,
     codebook: AnyCodebook | Sequence[AnyCodebook] | None = None,
     send_edges: bool = False,
+    odometry: Odometry | None = None,
 ) -> int:
-    """Exact length of encode(graph, quantizer=quantizer, ...) with no budget, by arithmetic."""
+    """Exact length of encode(graph, quantizer=quantizer, ...) with no budget, by arithmetic.
+
+    An odometry adds its fixed 50 bytes whatever its values; it is validated as encode
+    validates it, so both raise the same ValueError for one a decoder would refuse."""
+    if odometry is not None:
+        pack_odometry(odometry)
     nodes = _Nodes(graph)
     books = _books(codebook)
     (quantizer,) = _candidates(quantizer, books, nodes.dim)
-    return _Planner(nodes, books, send_edges).size(quantizer, nodes.count)
+    return _Planner(nodes, books, send_edges, odometry is not None).size(quantizer, nodes.count)
 
 
 def smallest_packet_size(
-    dim: int, codebook: AnyCodebook | Sequence[AnyCodebook] | None = None
+    dim: int,
+    codebook: AnyCodebook | Sequence[AnyCodebook] | None = None,
+    odometry: bool = False,
 ) -> int:
     """The fewest bytes any packet of `dim`-wide features takes: no nodes, under the most
-    compact quantizer. A budget below it can carry nothing (encode raises ValueError)."""
+    compact quantizer, with the odometry record when `odometry` (50 bytes more). A budget
+    below it can carry nothing (encode raises ValueError)."""
     empty = ObservationGraph(
         np.zeros((0, 3)), np.zeros((0, dim), np.float32), np.zeros(0, np.int64), np.zeros(0)
     )
     books = _books(codebook)
-    planner = _Planner(_Nodes(empty), books, send_edges=False)
+    planner = _Planner(_Nodes(empty), books, send_edges=False, send_odometry=bool(odometry))
     return min(planner.size(q, 0) for q in _candidates(None, books, dim))

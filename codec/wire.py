@@ -13,6 +13,7 @@ import functools
 import math
 import struct
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,13 +35,24 @@ class Flag(enum.IntFlag):
 
     EDGES = 0x0001  # body has "edges": the Delaunay edges as uint16 pairs
     DROPPED = 0x0002  # nodes were dropped to fit the budget: body has "idx" and "n0"
+    ODOMETRY = 0x0004  # body has "odo": the sender's odometry record (codec/odometry.py)
 
 
-KNOWN_FLAGS = int(Flag.EDGES | Flag.DROPPED)
+KNOWN_FLAGS = int(Flag.EDGES | Flag.DROPPED | Flag.ODOMETRY)
 
-# Body entries, in the order the encoder writes them. A value is either an array Spec or int.
-BODY_KEYS = ("pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges")
-Entry = tuple[str, "Spec | int"]
+
+class FixedBin(NamedTuple):
+    """A body value that is one msgpack bin of exactly `length` bytes (the "odo" record).
+
+    A NamedTuple, so that the cached size lookups hash it in C."""
+
+    length: int
+
+
+# Body entries, in the order the encoder writes them. A value is an array Spec, an int
+# (msgpack uint) or a FixedBin.
+BODY_KEYS = ("pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges", "odo")
+Entry = tuple[str, "Spec | int | FixedBin"]
 
 
 def _uint_size(v: int) -> int:
@@ -100,7 +112,13 @@ def body_size(entries: Sequence[Entry]) -> int:
     """Packed size of the body map made of `entries`."""
     size = _container_header_size(len(entries))
     for key, value in entries:
-        size += _KEY_SIZE[key] + (_uint_size(value) if type(value) is int else array_size(value))
+        size += _KEY_SIZE[key]
+        if type(value) is int:
+            size += _uint_size(value)
+        elif type(value) is FixedBin:
+            size += _bin_size(value.length)
+        else:
+            size += array_size(value)
     return size
 
 

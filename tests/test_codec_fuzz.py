@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from codec import DecodeError, Packet, decode, encode, fit_pca_codebook, fit_pq_codebook
 from nope.graph import ObservationGraph
+from nope.odometry import Odometry
 
 FUZZ = deterministic(max_examples=1000)
 HEADER = struct.Struct("<4sBHIIQBHHHI")
@@ -37,6 +38,8 @@ CODEBOOK = fit_pca_codebook(small_graph(0, 64, 12).features, 4, 3, "int8")
 # mutated code byte can land out of range
 PQ = fit_pq_codebook(small_graph(1, 64, 12).features, 6, 4, iterations=3, centroids=40)
 CODEBOOKS = {3: CODEBOOK, 4: PQ}
+ODOMETRY_COVARIANCE = np.array([[2.0, 0.3, 0.01], [0.3, 1.0, -0.02], [0.01, -0.02, 0.001]])
+ODOMETRY = Odometry(7, 19, np.array([812.5, -40.25, 2.5]), ODOMETRY_COVARIANCE)
 
 
 def _valid_packets() -> list[bytes]:
@@ -48,6 +51,11 @@ def _valid_packets() -> list[bytes]:
     packets.append(encode(graph, quantizer="int8", send_edges=True))
     packets.append(encode(graph, quantizer="sign", budget=300, send_edges=True))  # dropped
     packets.append(encode(ObservationGraph.empty(12)))
+    # with the sender's odometry: whole, dropped with edges, empty, and under PQ
+    packets.append(encode(graph, quantizer="int8", odometry=ODOMETRY))
+    packets.append(encode(graph, budget=350, send_edges=True, odometry=ODOMETRY))
+    packets.append(encode(ObservationGraph.empty(12), odometry=ODOMETRY))
+    packets.append(encode(graph, quantizer="pq", codebook=PQ, odometry=ODOMETRY))
     return packets
 
 
@@ -110,6 +118,16 @@ def check(data: bytes) -> Packet | None:
     assert (packet.node_index < packet.original_num_nodes).all()
     edges = graph.edges
     assert edges.shape[1] == 2 and (len(edges) == 0 or edges.max() < n)
+    odometry = packet.odometry
+    if odometry is not None:
+        assert 0 <= odometry.reference_step <= odometry.step < 2**32
+        assert np.isfinite(odometry.pose).all() and np.isfinite(odometry.covariance).all()
+        covariance = odometry.covariance
+        assert (covariance == covariance.T).all() and (np.diag(covariance) >= 0).all()
+        sigma = np.sqrt(np.diag(covariance))
+        correlation = covariance / np.outer(*[np.where(sigma > 0, sigma, 1)] * 2)
+        np.fill_diagonal(correlation, 1)
+        assert np.linalg.eigvalsh(correlation).min() > -2e-6
     return packet
 
 
@@ -288,6 +306,20 @@ def pq_packet(body: dict, **header) -> bytes:
     return crafted(body, **{"qid": 7, "cb": 4, "d": 12, **header})
 
 
+def odometry_record(reference_step: int = 2, step: int = 5, pose=(1.0, 2.0, 0.5), **cov):
+    """An "odo" value (docs/wire-format.md 4.3): a diagonal covariance unless changed."""
+    upper = {"xx": 0.04, "xy": 0.0, "xt": 0.0, "yy": 0.01, "yt": 0.0, "tt": 1e-4, **cov}
+    return struct.pack("<II9f", reference_step, step, *pose, *upper.values())
+
+
+def with_odometry(record: object = None, flags: int = 4) -> bytes:
+    body = {**good_body(), "odo": odometry_record() if record is None else record}
+    return crafted(body, flags=flags)
+
+
+INF = float("inf")
+
+
 CASES = {
     "good": (crafted(good_body()), None),
     "not a map": (crafted([1, 2, 3]), "body must be a map"),
@@ -422,6 +454,61 @@ CASES = {
     "pq feat shape": (pq_packet(pq_body(feat=array("|u1", [2, 12]))), "does not match header"),
     "pq feat short": (pq_packet(pq_body(feat=array("|u1", [2, 6], b"\0" * 11))), "data bytes"),
     "pq empty": (pq_packet(pq_body(n=0), n=0), None),
+    "odo good": (with_odometry(), None),
+    "odo with edges and dropped": (
+        crafted(
+            {
+                **good_body(),
+                "idx": array("<u2", [2], b"\0\0\3\0"),
+                "n0": 5,
+                "edges": array("<u2", [1, 2], b"\0\0\1\0"),
+                "odo": odometry_record(),
+            },
+            flags=7,
+        ),
+        None,
+    ),
+    "odo zero covariance": (with_odometry(odometry_record(xx=0, yy=0, tt=0)), None),
+    "odo correlation 1": (with_odometry(odometry_record(xx=1, yy=1, xy=1)), None),
+    "odo correlation 1 + 2^-22": (with_odometry(odometry_record(xx=1, yy=1, xy=1 + 2**-22)), None),
+    "odo subnormal variance": (with_odometry(odometry_record(xx=1e-45)), None),
+    "odo equal steps": (with_odometry(odometry_record(9, 9)), None),
+    "odo flag without key": (crafted(good_body(), flags=4), "body keys"),
+    "odo key without flag": (with_odometry(flags=0), "body keys"),
+    "odo key with another flag": (with_odometry(flags=1), "body keys"),
+    "odo as long str": (with_odometry("x" * 44), "max_str_len"),
+    "odo as str": (with_odometry("x" * 20), "must be binary"),
+    "odo as int": (with_odometry(5), "must be binary"),
+    "odo as array map": (with_odometry(array("<f4", [11])), "must be binary"),
+    "odo short": (with_odometry(odometry_record()[:43]), "has 43 bytes"),
+    "odo long": (with_odometry(odometry_record() + b"\0"), "has 45 bytes"),
+    "odo empty": (with_odometry(b""), "has 0 bytes"),
+    "odo reference after step": (with_odometry(odometry_record(6, 5)), "after its step"),
+    "odo nan pose": (with_odometry(odometry_record(pose=(np.nan, 0, 0))), "NaN or inf"),
+    "odo inf yaw": (with_odometry(odometry_record(pose=(0, 0, INF))), "NaN or inf"),
+    "odo inf covariance": (with_odometry(odometry_record(xy=INF)), "NaN or inf"),
+    "odo nan variance": (with_odometry(odometry_record(tt=np.nan)), "NaN or inf"),
+    "odo negative variance": (with_odometry(odometry_record(yy=-1e-30)), "negative variance"),
+    "odo zero variance, covariance": (
+        with_odometry(odometry_record(xx=0, xt=1e-9)),
+        "zero variance with a non-zero covariance",
+    ),
+    "odo correlation 1 + 2^-19": (
+        with_odometry(odometry_record(xx=1, yy=1, xy=1 + 2**-19)),
+        "not positive semi-definite",
+    ),
+    "odo correlation -1.5": (
+        with_odometry(odometry_record(xx=4, yy=9, xy=-9)),
+        "not positive semi-definite",
+    ),
+    "odo indefinite with valid pairs": (
+        with_odometry(odometry_record(xx=1, yy=1, tt=1, xy=0.9, xt=0.9, yt=-0.9)),
+        "not positive semi-definite",
+    ),
+    "odo huge correlation over tiny variances": (
+        with_odometry(odometry_record(xx=1e-45, yy=1e-45, xy=3e38)),
+        "not positive semi-definite",
+    ),
     "truncated header": (b"NOPG\x01\x00", "truncated"),
     "length beyond data": (crafted(good_body())[:-1], "truncated"),
 }

@@ -12,13 +12,57 @@ from helpers import deterministic
 from hypothesis import given
 from hypothesis import strategies as st
 
-from codec import QUANTIZERS, decode, encode, encoded_size, fit_pca_codebook, fit_pq_codebook
+from codec import (
+    QUANTIZERS,
+    DecodeError,
+    decode,
+    encode,
+    encoded_size,
+    fit_pca_codebook,
+    fit_pq_codebook,
+)
 from nope.graph import ObservationGraph
+from nope.odometry import Odometry
 
 # --- a decoder written from docs/wire-format.md alone (no codec import) ---------------------
 
 DOC_HEADER = "<4sBHIIQBHHHI"  # the header table of the page
 DOC_QUANTIZERS = {1: "float32", 2: "float16", 3: "int8", 4: "int4", 5: "sign", 6: "pca", 7: "pq"}
+DOC_ODOMETRY = "<II9f"  # section 4.3: reference_step, step, x, y, yaw, covariance upper triangle
+DOC_ODOMETRY_FLAG = 0x0004
+DOC_CORRELATION_TOLERANCE = 2.0**-20
+
+
+def doc_odometry(record: bytes) -> dict:
+    """The odometry record of section 4.3, read and judged by the page's rule, with the
+    eigenvalue reading of check 7 (the codec uses Sylvester's criterion instead)."""
+    assert type(record) is bytes and len(record) == 44
+    reference_step, step, x, y, yaw, xx, xy, xt, yy, yt, tt = struct.unpack(DOC_ODOMETRY, record)
+    covariance = np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
+    return {
+        "reference_step": reference_step,
+        "step": step,
+        "pose": np.array([x, y, yaw]),
+        "covariance": covariance,
+        "valid": reference_step <= step and doc_covariance_valid(covariance),
+    }
+
+
+def doc_covariance_valid(covariance: np.ndarray) -> bool:
+    """Checks 4 to 7 of section 4.3 on a symmetric [3 x 3]."""
+    if not np.isfinite(covariance).all():
+        return False
+    variances = np.diag(covariance)
+    if (variances < 0).any():
+        return False
+    zero = variances == 0
+    off_diagonal = covariance - np.diag(variances)
+    if (off_diagonal[zero] != 0).any():
+        return False
+    sigma = np.where(zero, 1.0, np.sqrt(np.where(zero, 1.0, variances)))
+    correlation = covariance / np.outer(sigma, sigma)
+    np.fill_diagonal(correlation, 1.0)
+    return bool(np.linalg.eigvalsh(correlation).min() > -DOC_CORRELATION_TOLERANCE)
 
 
 def doc_decode(data: bytes, codebooks: dict | None = None) -> dict:
@@ -64,6 +108,7 @@ def doc_decode(data: bytes, codebooks: dict | None = None) -> dict:
         norms = np.linalg.norm(features, axis=1, keepdims=True)
         features = features / np.where(norms > 0, norms, 1)
     dropped = bool(flags & 0x0002)
+    assert ("odo" in body) == bool(flags & DOC_ODOMETRY_FLAG)
     return {
         "sender": sender,
         "seq": seq,
@@ -75,6 +120,7 @@ def doc_decode(data: bytes, codebooks: dict | None = None) -> dict:
         "node_index": array("idx") if dropped else np.arange(n),
         "original": body["n0"] if dropped else n,
         "edges": array("edges") if flags & 0x0001 else None,
+        "odometry": doc_odometry(body["odo"]) if flags & DOC_ODOMETRY_FLAG else None,
     }
 
 
@@ -201,3 +247,149 @@ PQ_BY_M = {
     m: fit_pq_codebook(graph_for_test(m, n=40, d=384).features, m, m, iterations=1, centroids=16)
     for m in (1, 2, 8, 16, 48, 96, 384)
 }
+
+
+# --- the odometry record (section 4.3) -----------------------------------------------------
+
+
+def odometry_for_test(seed: int, reference_step: int = 120, step: int = 181) -> Odometry:
+    rng = np.random.default_rng(seed)
+    spread = rng.normal(size=(3, 3)) * [[0.5], [0.3], [0.01]]
+    pose = np.array([*rng.uniform(-3000, 3000, 2), rng.uniform(-np.pi, np.pi)])
+    return Odometry(reference_step, step, pose, spread @ spread.T)
+
+
+def as_float32(values: np.ndarray) -> np.ndarray:
+    return np.asarray(values, dtype=np.float64).astype(np.float32).astype(np.float64)
+
+
+@pytest.mark.parametrize("quantizer", ["float32", "int8", "sign", "pq"])
+@pytest.mark.parametrize("budget", [None, 500])
+def test_independent_decoder_reads_the_odometry(quantizer: str, budget: int | None) -> None:
+    graph = graph_for_test(7, d=48)
+    pq = fit_pq_codebook(graph_for_test(8, n=300, d=48).features, 12, 10, iterations=3)
+    odometry = odometry_for_test(9)
+    data = encode(graph, budget, quantizer=quantizer, codebook=pq, odometry=odometry)
+    assert len(data) <= (budget or len(data))
+    assert struct.unpack_from("<H", data, 5)[0] & DOC_ODOMETRY_FLAG
+    ours, theirs = doc_decode(data, {10: pq.centroids}), decode(data, codebooks={10: pq})
+    if budget is not None:
+        assert len(ours["node_index"]) < 30  # dropped nodes, and the odometry stayed
+    record = ours["odometry"]
+    assert record["valid"]
+    assert (record["reference_step"], record["step"]) == (120, 181)
+    assert (theirs.odometry.reference_step, theirs.odometry.step) == (120, 181)
+    # bit-exact float32 on both readers: the pose and the mean of the mirror entries
+    expected_covariance = as_float32((odometry.covariance + odometry.covariance.T) / 2)
+    np.testing.assert_array_equal(record["pose"], as_float32(odometry.pose))
+    np.testing.assert_array_equal(record["covariance"], expected_covariance)
+    np.testing.assert_array_equal(theirs.odometry.pose, record["pose"])
+    np.testing.assert_array_equal(theirs.odometry.covariance, record["covariance"])
+    np.testing.assert_array_equal(ours["node_index"], theirs.node_index)
+
+
+def test_odometry_worked_example_matches_the_page() -> None:
+    """Section 11's packet, without and with the odometry, byte for byte."""
+    graph = ObservationGraph(
+        np.array([[12.34, -5, 0.5], [40, 2.25, 1]]),
+        np.array([[0.5, 0.5, 0.5, 0.5], [1, 0, 0, 0]], np.float32),
+        np.array([3, 7]),
+        np.array([0.9, 0.4]),
+    )
+    header = dict(quantizer="int8", sender_id=7, seq=42, timestamp_ns=1_700_000_000 * 10**9)
+    plain = encode(graph, **header)
+    assert len(plain) == 227 and plain[-4:] == bytes.fromhex("9f81f0f3")
+    assert plain[:34] == bytes.fromhex(
+        "4e4f5047 01 0000 07000000 2a000000 00002a36fe9c9717 03 0000 0200 0400 bd000000"
+    )
+    covariance = [[0.0625, 0.0078125, 0], [0.0078125, 0.015625, 0.001953125]]
+    covariance.append([0, 0.001953125, 0.0009765625])
+    odometry = Odometry(40, 57, np.array([12.5, -0.75, 0.125]), np.array(covariance))
+    data = encode(graph, **header, odometry=odometry)
+    assert len(data) == 277 == len(plain) + 50
+    assert data[5:7] == b"\x04\x00" and data[30:34] == bytes.fromhex("ef000000")
+    assert data[34] == 0x86 and plain[34] == 0x85  # one more map entry
+    assert data[35:-54] == plain[35:-4]  # the five entries of the plain packet, unchanged
+    assert data[-54:] == bytes.fromhex(
+        "a36f646f c42c 28000000 39000000 00004841 000040bf 0000003e"
+        "0000803d 0000003c 00000000 0000803c 0000003b 0000803a be7aef16"
+    )
+
+
+def test_body_order_puts_odo_last() -> None:
+    data = encode(graph_for_test(10), budget=2000, send_edges=True, odometry=odometry_for_test(1))
+    body = msgpack.unpackb(data[34:-4])
+    assert list(body) == ["pos", "cls", "conf", "feat", "idx", "n0", "edges", "odo"]
+    assert type(body["odo"]) is bytes and len(body["odo"]) == 44
+
+
+@deterministic(max_examples=80)
+@given(
+    n=st.integers(0, 300),
+    d=st.sampled_from([1, 16, 384]),
+    quantizer=st.sampled_from([q for q in QUANTIZERS if q not in ("pca", "pq")]),
+    wide=st.booleans(),
+    steps=st.sampled_from([(0, 0), (5, 127), (128, 65536), (2**32 - 2, 2**32 - 1)]),
+    seed=st.integers(0, 1000),
+)
+def test_odometry_size_arithmetic_matches_msgpack(n, d, quantizer, wide, steps, seed) -> None:
+    """The odometry adds exactly 50 bytes, whatever the steps (a fixed-length record)."""
+    graph = graph_for_test(seed, n=n, d=d)
+    if wide and n:
+        graph.positions[0, 0] = 400.0
+        graph.class_ids[-1] = 1000
+    odometry = odometry_for_test(seed, *steps)
+    data = encode(graph, quantizer=quantizer, odometry=odometry)
+    assert len(data) == encoded_size(graph, quantizer, odometry=odometry)
+    assert len(data) == encoded_size(graph, quantizer) + 50
+    budget = len(data) - 1
+    if n and budget >= 250:
+        try:
+            data = encode(graph, quantizer=quantizer, budget=budget, odometry=odometry)
+        except ValueError as error:
+            assert "below the minimum packet size" in str(error)
+        else:
+            assert len(data) <= budget and decode(data).odometry is not None
+
+
+def _with_record(packet: bytes, record: bytes) -> bytes:
+    """The packet with its odometry record (the body's last 44 bytes) replaced, CRC fixed."""
+    without_crc = packet[:-48] + record
+    return without_crc + struct.pack("<I", zlib.crc32(without_crc))
+
+
+COVARIANCE_CASES = st.tuples(
+    st.lists(st.floats(-12, 12), min_size=3, max_size=3),  # log10 of the standard deviations
+    st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),  # correlations xy, xyaw, yyaw
+    st.sampled_from([1.0, 1.0, 1 - 1e-6, 1 + 1e-7, 1 + 1e-6, 1 + 1e-5, 1.01]),  # stretch
+    st.sampled_from([0, 0, 0, 1, 2, 4]),  # which variances to zero (a bit mask)
+)
+
+
+@deterministic(max_examples=400)
+@given(case=COVARIANCE_CASES)
+def test_codec_covariance_rule_is_the_page_rule(case) -> None:
+    """decode accepts a covariance exactly when the page's eigenvalue rule does, away from
+    float64 rounding of the threshold, on matrices near and beyond the boundary."""
+    log_sigma, correlations, stretch, zeroed = case
+    sigma = 10.0 ** np.array(log_sigma)
+    r_xy, r_xt, r_yt = (np.clip(correlations, -1, 1) * stretch).tolist()
+    correlation = np.array([[1, r_xy, r_xt], [r_xy, 1, r_yt], [r_xt, r_yt, 1]])
+    for i in range(3):
+        if zeroed >> i & 1:
+            correlation[i, :] = correlation[:, i] = 0
+    covariance = correlation * np.outer(sigma, sigma)
+    upper = covariance[np.triu_indices(3)]
+    record = struct.pack(DOC_ODOMETRY, 3, 4, 1.0, 2.0, 0.5, *upper)
+    carrier = encode(graph_for_test(0, n=3, d=8), odometry=odometry_for_test(0))
+    packet = _with_record(carrier, record)
+    ours = doc_odometry(record)
+    eigen = np.linalg.eigvalsh(correlation.astype(np.float32).astype(np.float64))
+    if abs(eigen.min() + DOC_CORRELATION_TOLERANCE) < 1e-12:
+        return  # on the threshold within rounding: either answer is allowed
+    try:
+        decode(packet)
+    except DecodeError as error:
+        assert not ours["valid"], error
+    else:
+        assert ours["valid"]
