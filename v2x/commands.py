@@ -305,7 +305,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             f"{args.egos} egos. For more, pass --config with a world of more "
             '"connected_vehicles" (examples/world.json shows the keys)'
         )
-    smallest = codec.smallest_packet_size(world.feature_dim)
+    smallest = codec.smallest_packet_size(world.feature_dim, odometry=True)  # vehicles send it
     if args.budget is not None and args.budget < smallest:
         raise CommandError(
             f"--budget {args.budget} is below the smallest packet ({smallest} bytes): no "

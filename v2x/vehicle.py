@@ -1,6 +1,7 @@
 """A vehicle process of the emulator: its own copy of the world, observed and sent at 10 Hz.
 
-    World(config, seed) --step--> observe(vehicle) --codec.encode(budget)--> put on
+    World(config, seed) --step--> observe(vehicle), odometry(vehicle)
+        --codec.encode(budget)--> put on
     v2x/<run>/tx/<vehicle>  (and a liveliness token v2x/<run>/alive/<vehicle> while it runs)
 
 Timing. Step s of the world is captured at run time s / hz exactly (`v2x.runtime.capture_ns`
@@ -127,7 +128,7 @@ def run_vehicle(config: VehicleConfig, control: Control) -> None:
         publisher = declare_data_publisher(session, tx_key(config.run, name))
         # One frame before the start, thrown away: first calls pay for lazy imports and
         # caches (tens of ms), which would otherwise make step 0 late.
-        codec.encode(world.observe(config.vehicle).graph)
+        codec.encode(world.observe(config.vehicle).graph, odometry=world.odometry(config.vehicle))
         log.event("vehicle_start", vehicle=config.vehicle, pid=os.getpid())
         control.report("ready", log.proc)
         clock = wait_for_go(control, parent, log)
@@ -204,6 +205,7 @@ def _send_loop(
                 sender_id=config.vehicle,
                 seq=seq % 2**32,
                 timestamp_ns=capture_ns(step, hz),
+                odometry=world.odometry(config.vehicle),  # the ego tracks teammates with it
             )
         except ValueError as error:  # budget below the smallest packet: nothing to send
             stats.encode_errors += 1
