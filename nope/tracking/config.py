@@ -1,0 +1,82 @@
+"""The tracker's settings, in one place, with the reason for every default."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from nope.odometry import OdometryNoise
+
+ROBUST_LOSSES = ("huber", "cauchy", "none")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Every setting of nope.tracking. Times are in seconds; the tracker turns them into
+    steps with `step_seconds`."""
+
+    step_seconds: float = 0.1  # one world step: the vehicles capture at 10 Hz
+
+    # The factor graph
+    window_s: float = 3.0  # fixed lag: older variables are marginalized into a prior
+    relinearize_threshold: float = 0.01  # iSAM2: relinearize a variable that moved this much
+    relinearize_skip: int = 1  # iSAM2: consider relinearizing at every update
+
+    # Fixes (the geometric matcher's relative poses)
+    robust_loss: str = "huber"  # "huber", "cauchy" or "none" (plain Gaussian)
+    # In sigmas of the fix's own covariance (the whole 3-vector's Mahalanobis norm):
+    # sqrt(7.81), chi^2 with 3 dof at 95 %, so a consistent fix counts in full.
+    robust_threshold: float = 2.8
+    # A fix is consistent with the track when its innovation's squared Mahalanobis distance
+    # (prediction and fix covariances summed) is below this: chi^2, 3 dof, 99 %.
+    gate_chi2: float = 11.34
+    fix_covariance_scale: float = 1.0  # multiplies every fix's covariance (1: as given)
+
+    # Starting and confirming
+    confirm_fixes: int = 3  # consistent fixes that confirm a tentative track
+    confirm_inliers: int = 8  # ... or one fix with at least this many inliers
+    tentative_timeout_s: float = 1.0  # a tentative track without a new fix for this long ends
+    # A track that rejects this many fixes in a row, with none accepted between, was wrong
+    # (or the teammate jumped): it ends and the latest fix starts a new one.
+    max_rejections_in_row: int = 5
+
+    # Coasting and dropping
+    coast_after_s: float = 0.25  # a confirmed track without an accepted fix this long coasts
+    max_packet_gap_s: float = 1.5  # a track without a packet for this long ends (silent)
+    max_position_sigma_m: float = 2.0  # ... or whose position sigma (largest axis) exceeds this
+    max_yaw_sigma_deg: float = 15.0  # ... or whose yaw sigma exceeds this
+
+    # Odometry: what the tracker assumes of every vehicle's odometer (the world's model),
+    # and the horizon over which its constant errors (wheel scale, gyro bias) are spread
+    # on the links (nope.tracking.motion): a 3 s coast gets their full effect.
+    odometry_noise: OdometryNoise = OdometryNoise()
+    bias_horizon_s: float = 3.0
+
+    # Motion no odometry gives (a packet without odometry, a change of the odometry's
+    # reference, and the time after the newest packet): the last speed and turn held.
+    accel_sigma: float = 3.0  # m/s^2, the unknown acceleration: 0.5 a t^2 of position
+    yaw_accel_sigma: float = 0.5  # rad/s^2, the same for the turn rate
+    unknown_speed_sigma: float = 10.0  # m/s, before the teammate's speed is known
+    unknown_yaw_rate_sigma: float = 0.5  # rad/s, before its turn rate is known
+
+    def __post_init__(self) -> None:
+        if self.robust_loss not in ROBUST_LOSSES:
+            raise ValueError(
+                f"robust_loss must be one of {ROBUST_LOSSES}, got {self.robust_loss!r}"
+            )
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, (int, float)) and not value > 0:
+                raise ValueError(f"{field.name} must be > 0, got {value}")
+        if self.confirm_fixes < 1 or self.confirm_inliers < 1 or self.relinearize_skip < 1:
+            raise ValueError("confirm_fixes, confirm_inliers and relinearize_skip must be >= 1")
+
+    def steps(self, seconds: float) -> int:
+        """Whole steps in `seconds` (rounded; a bound given in seconds is at least a step)."""
+        if math.isinf(seconds):
+            return 2**62
+        return max(1, round(seconds / self.step_seconds))
+
+    @property
+    def window_steps(self) -> int:
+        return self.steps(self.window_s)

@@ -1,0 +1,76 @@
+"""Prior-guided matching: the tracked pose decides which correspondences are possible.
+
+With the teammate's pose predicted, with its covariance, an object the teammate reports can
+only be an object the ego sees near where the prediction puts it. A pair (ego object i,
+teammate object j) is kept when the ground-plane residual R m_j + t - e_i is within
+`chi2` in the Mahalanobis distance of its covariance C_e,i + R C_m,j R^T + J_j P J_j^T: both
+objects' position noise (nope.geometry.PointNoise) and the pose covariance P carried to the
+point through J_j = d(R m_j + t) / d(x, y, yaw). The uncertain yaw so widens the gate in
+proportion to an object's distance from the teammate, as it should. Heights are not gated:
+the tracked pose is planar.
+
+A single shared object that passes the gate is evidence of overlap that one frame alone
+cannot give; a look-alike metres away from where the prediction puts it does not pass.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from nope.tracking.fixes import point_covariances, residual_covariances, residual_jacobians
+
+GATE_CHI2_2DOF = 9.21  # chi^2 with 2 degrees of freedom at 99 %
+
+
+def correspondence_mahalanobis2(
+    ego_points: np.ndarray,
+    mate_points: np.ndarray,
+    pose: np.ndarray,
+    covariance: np.ndarray,
+    ego_noise: Any,
+    mate_noise: Any,
+) -> np.ndarray:
+    """Squared Mahalanobis distance [N x M] of every (ego i, teammate j) pair under a
+    predicted pose (x, y, yaw) with its [3 x 3] covariance (component form, as
+    Tracker.predict gives it). Points [N x 3], [M x 3] in their own vehicles' frames;
+    noise: PointNoise or [K x 3 x 3] covariances."""
+    ego, mate = np.asarray(ego_points, np.float64), np.asarray(mate_points, np.float64)
+    n, m = len(ego), len(mate)
+    if n == 0 or m == 0:
+        return np.zeros((n, m))
+    pose, covariance = np.asarray(pose, np.float64), np.asarray(covariance, np.float64)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    moved = np.stack(
+        [c * mate[:, 0] - s * mate[:, 1] + pose[0], s * mate[:, 0] + c * mate[:, 1] + pose[1]], -1
+    )
+    residual = moved[None, :, :] - ego[:, None, :2]  # [N x M x 2]
+    jacobians = residual_jacobians(mate, pose)  # [M x 2 x 3]
+    of_pose = jacobians @ covariance @ jacobians.transpose(0, 2, 1)  # [M x 2 x 2]
+    of_points = residual_covariances(
+        point_covariances(ego_noise, n)[:, None], point_covariances(mate_noise, m)[None], pose[2]
+    )  # [N x M x 2 x 2]
+    total = of_points + of_pose[None]
+    a, b, d = total[..., 0, 0], total[..., 0, 1], total[..., 1, 1]
+    x, y = residual[..., 0], residual[..., 1]
+    return (d * x * x - 2.0 * b * x * y + a * y * y) / (a * d - b * b)
+
+
+def gate_correspondences(
+    ego_points: np.ndarray,
+    mate_points: np.ndarray,
+    pose: np.ndarray,
+    covariance: np.ndarray,
+    ego_noise: Any,
+    mate_noise: Any,
+    chi2: float = GATE_CHI2_2DOF,
+) -> np.ndarray:
+    """The boolean mask [N x M] of the pairs consistent with the predicted pose: squared
+    Mahalanobis distance (`correspondence_mahalanobis2`) at most `chi2`."""
+    return (
+        correspondence_mahalanobis2(
+            ego_points, mate_points, pose, covariance, ego_noise, mate_noise
+        )
+        <= chi2
+    )
