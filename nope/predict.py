@@ -58,6 +58,9 @@ class PairPrediction(PairMatches):
     pose_geometric: np.ndarray  # [7] the geometric estimate (the identity when it failed)
     geometric_success: bool  # the geometric estimate is a pose (enough consistent matches)
     num_inliers: int  # the matches consistent with the geometric estimate
+    # [N x M] the network's match probabilities over the pair's real nodes, for decisions
+    # made later with more knowledge (a tracker's prior: nope.tracking.gate_correspondences)
+    match_probs: np.ndarray | None = None
 
 
 def update_geomatch(model: NOPE, overrides: dict[str, Any]) -> dict[str, Any]:
@@ -118,8 +121,10 @@ def predict(
     )
     learned = _learned_poses(model, h, g, run_learned)
     verify = model.conf.matcher == "hungarian" and model.conf.verify_matches
+    probs = out["match_probs"].cpu().numpy()
+    ego_nodes, mate_nodes = data["ego_mask"].sum(1).tolist(), data["mate_mask"].sum(1).tolist()
     predictions = []
-    for (pair, est), pose_learned in zip(found, learned):
+    for k, ((pair, est), pose_learned) in enumerate(zip(found, learned)):
         pose, source = np.full(7, np.nan), "none"
         if pair.overlap and (est.success or np.isfinite(pose_learned).all()):
             pose, source = geometry.combine(est, pose_learned)  # pose=False leaves learned NaN
@@ -138,6 +143,7 @@ def predict(
                 pose_geometric=np.array(est.pose, np.float64),  # a copy: pose may be est.pose
                 geometric_success=bool(est.success),
                 num_inliers=int(est.num_inliers),
+                match_probs=probs[k, : int(ego_nodes[k]), : int(mate_nodes[k])],
             )
         )
     return predictions

@@ -9,18 +9,6 @@ import pytest
 from helpers import v2x
 
 from nope.dataset import SEQUENCE_FORMAT_VERSION, Dataset, DatasetError, load_shard, read_meta
-from v2x.sequences import SequenceConfig, generate_tracks
-from v2x.world import DatasetConfig
-
-SHORT = SequenceConfig(tracks_per_town=3, track_steps=30)
-
-
-@pytest.fixture(scope="module")
-def tracks_dataset(tmp_path_factory):
-    config = DatasetConfig()
-    config.sampling.test_fraction = 0.5
-    out = tmp_path_factory.mktemp("tracks") / "t"
-    return generate_tracks(config, SHORT, out, tracks=6, seed=21, workers=1)
 
 
 def test_tracks_are_consecutive_steps_of_one_couple_crossing_overlap(tracks_dataset):

@@ -143,6 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--budget", type=positive_int, help="bytes per teammate packet")
     p.add_argument("--max-pairs", type=positive_int, help="evaluate the first pairs only")
+    p.add_argument(
+        "--sequences",
+        action="store_true",
+        help="a dataset of tracks: single-frame and tracked decisions side by side",
+    )
+    p.add_argument("--max-tracks", type=positive_int, help="with --sequences: the first tracks")
     p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
     p.set_defaults(run=cmd_evaluate)
 

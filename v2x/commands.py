@@ -266,6 +266,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise CommandError(
                 f"--budget {args.budget} is below the smallest packet ({smallest} bytes)"
             )
+    if args.sequences:
+        return _evaluate_tracks(args, out)
     try:
         result = evaluate_checkpoint(
             args.data, args.checkpoint, args.split, args.budget, args.quantizer, args.max_pairs
@@ -286,6 +288,36 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"  {source + ' pose':22s} rate {r['pose_rate']:.3f}  pe median "
             f"{r['pe_median_m']:.2f} m  re median {r['re_median_deg']:.2f} deg"
         )
+    print(f"wrote {written}")
+    return 0
+
+
+def _evaluate_tracks(args: argparse.Namespace, out: Path) -> int:
+    from tqdm import tqdm
+
+    from nope.sequence_metrics import KEYS
+    from v2x.track_evaluation import evaluate_tracks
+
+    if args.quantizer or args.max_pairs:
+        raise CommandError("--quantizer and --max-pairs do not apply with --sequences")
+    try:
+        with tqdm(unit="track", desc="evaluate", total=args.max_tracks) as bar:
+            result = evaluate_tracks(
+                args.data,
+                args.checkpoint,
+                args.split,
+                args.budget,
+                args.max_tracks,
+                progress=bar.update,
+            )
+    except (FileNotFoundError, ValueError) as error:
+        raise CommandError(str(error)) from None
+    written = write_text(out, json.dumps(result, indent=2))
+    print(f"  {'':22s} {'single frame':>12s} {'tracked':>12s}")
+    for key in KEYS:
+        row = [result[method][key] for method in ("single_frame", "tracked")]
+        cells = ["-" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v) for v in row]
+        print(f"  {key:22s} {cells[0]:>12s} {cells[1]:>12s}")
     print(f"wrote {written}")
     return 0
 

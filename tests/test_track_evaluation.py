@@ -1,0 +1,27 @@
+"""`v2x evaluate --sequences`: single-frame and tracked decisions on the same frames."""
+
+from __future__ import annotations
+
+import json
+
+from helpers import v2x
+
+from nope.sequence_metrics import KEYS
+
+
+def test_tracked_and_single_frame_are_judged_on_the_same_frames(tracks_dataset, tmp_path):
+    out = tmp_path / "m.json"
+    result = v2x("evaluate", "--data", tracks_dataset, "--sequences", "--json", out)
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(out.read_text())
+    single, tracked = metrics["single_frame"], metrics["tracked"]
+    assert set(single) == set(tracked) == set(KEYS)
+    assert single["frames"] == tracked["frames"] == 3 * 30 and tracked["tracks"] == 3
+    # The track carries the pose through frames where one frame gives none.
+    assert tracked["pose_availability"] >= single["pose_availability"]
+    assert "single frame" in result.stdout and "tracked" in result.stdout
+
+
+def test_a_dataset_of_pairs_is_refused(small_dataset, tmp_path):
+    result = v2x("evaluate", "--data", small_dataset, "--sequences", "--json", tmp_path / "m")
+    assert result.returncode == 2 and "holds pairs, not tracks" in result.stderr
