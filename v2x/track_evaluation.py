@@ -2,54 +2,27 @@
 
 Every step of every track goes as it would in the emulator: the teammate's graph and its
 odometry cross the codec, NOPE decides on the pair (the single-frame method), and the
-tracker (nope.tracking) takes the ego's own odometry, the teammate's packet and the
-matcher's fix. The tracked method then decides with what it remembers:
-
-- a fix the tracker accepts is an overlap; a fix it rejects as inconsistent with a
-  confident track is a look-alike, so no overlap;
-- without a fix, prior-guided matching: under the track's predicted pose and covariance,
-  a correspondence the prior allows (nope.tracking.gate_correspondences) with a match
-  probability of at least `guided_min_probability` confirms overlap, so a single shared
-  object can; look-alikes far from the prediction are refused by the gate;
-- its pose is the track's, at every frame of a confident track (overlap or not), and the
-  fix's own at a frame whose fix started or refreshed a tentative track.
-
-Both methods are judged on the same frames by nope.sequence_metrics.
+tracked method (nope.tracking.decisions.TrackedEgo) takes the ego's own odometry, the
+teammate's packet and NOPE's prediction and decides with what it remembers. Both methods
+are judged on the same frames by nope.sequence_metrics.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 import codec
 from nope.dataset import PairRecord, Track, true_correspondences
-from nope.geometry import PointNoise, rotation_error_deg, translation_error
-from nope.odometry import pose_from_se2, se2_from_pose
+from nope.geometry import rotation_error_deg, translation_error
 from nope.sequence_metrics import Frame, sequence_metrics
-from nope.tracking import (
-    Fix,
-    PacketOutcome,
-    Tracker,
-    TrackerConfig,
-    TrackState,
-    gate_correspondences,
-)
-from nope.tracking import fix_covariance as planar_fix_covariance
+from nope.tracking import TrackerConfig
+from nope.tracking.decisions import TrackedDecisions, TrackedEgo
 
 MATE = "teammate"  # the tracker's name for the one teammate of a track
 BATCH = 32  # pairs per network call
-ACCEPTED = (PacketOutcome.STARTED, PacketOutcome.ACCEPTED)
-CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
-
-
-@dataclass(frozen=True)
-class TrackedDecisions:
-    """How the tracked method decides; chosen on training towns, never on the test split."""
-
-    guided_min_probability: float = 0.2  # a gated correspondence this likely confirms overlap
 
 
 def received_track(
@@ -93,44 +66,6 @@ def predict_track(model: Any, pairs: list[PairRecord]) -> list[Any]:
     return out
 
 
-def matcher_fix(pair: PairRecord, prediction: Any, noise_conf: dict) -> Fix | None:
-    """The matcher's pose as a tracker fix, with the covariance its inliers give."""
-    if not (prediction.overlap and prediction.geometric_success) or len(prediction.matches) < 2:
-        return None
-    ego = pair.ego.positions[prediction.matches[:, 0]]
-    mate = pair.mate.positions[prediction.matches[:, 1]]
-    covariance = planar_fix_covariance(
-        ego,
-        mate,
-        se2_from_pose(prediction.pose),
-        PointNoise.of(ego, noise_conf),
-        PointNoise.of(mate, noise_conf),
-    )
-    return Fix.from_pose(prediction.pose, covariance, prediction.num_inliers)
-
-
-def guided_overlap(
-    pair: PairRecord,
-    prediction: Any,
-    prior: tuple[np.ndarray, np.ndarray],
-    noise_conf: dict,
-    decisions: TrackedDecisions,
-) -> bool:
-    """Does a correspondence the prior allows have a match probability high enough?"""
-    if prediction.match_probs is None or not prediction.match_probs.size:
-        return False
-    ego, mate = pair.ego.positions, pair.mate.positions
-    allowed = gate_correspondences(
-        ego,
-        mate,
-        prior[0],
-        prior[1],
-        PointNoise.of(ego, noise_conf),
-        PointNoise.of(mate, noise_conf),
-    )
-    return bool(np.any(allowed & (prediction.match_probs >= decisions.guided_min_probability)))
-
-
 def errors(pose7: np.ndarray | None, truth7: np.ndarray) -> tuple[float | None, float | None]:
     if pose7 is None or not np.all(np.isfinite(pose7)):
         return None, None
@@ -145,51 +80,25 @@ def run_track(
     predictions: list[Any],
     tracker_conf: TrackerConfig,
     decisions: TrackedDecisions,
-    noise_conf: dict,
 ) -> tuple[list[Frame], list[Frame]]:
     """(single-frame, tracked) frames of one track."""
-    tracker = Tracker(tracker_conf)
+    ego = TrackedEgo(tracker_conf, decisions)
     single, tracked = [], []
     start = int(track.steps[0])
     for pair, odometry, ego_odometry, prediction, step in zip(
         pairs, mate_odometry, track.ego_odometry, predictions, track.steps.tolist()
     ):
         seconds = (step - start) / 10.0
+        truth = pair.relative_pose
         single_pose = prediction.pose if prediction.overlap else None
         single.append(
-            Frame(
-                index,
-                seconds,
-                pair.overlap,
-                prediction.overlap,
-                *errors(single_pose, pair.relative_pose),
-            )
+            Frame(index, seconds, pair.overlap, prediction.overlap, *errors(single_pose, truth))
         )
-        tracker.ego_odometry(ego_odometry)
-        prior_state = tracker.state(MATE)
-        confident_before = prior_state is not None and prior_state.value in (
-            "confirmed",
-            "coasting",
-        )
-        prior = tracker.predict(MATE, step, odometry) if confident_before else None
-        fix = matcher_fix(pair, prediction, noise_conf)
-        outcome = tracker.receive(MATE, step, odometry=odometry, fix=fix)
-        if fix is not None:
-            overlap = outcome in ACCEPTED or not confident_before
-        else:
-            overlap = prior is not None and guided_overlap(
-                pair, prediction, prior, noise_conf, decisions
-            )
-        estimate = next((e for e in tracker.frame(step) if e.teammate == MATE), None)
-        pose, confident = None, False
-        if estimate is not None and (
-            estimate.confident or (fix is not None and outcome in ACCEPTED)
-        ):
-            pose, confident = pose_from_se2(estimate.pose), estimate.confident
+        ego.ego_odometry(ego_odometry)
+        decision = ego.decide(MATE, step, pair.ego, pair.mate, prediction, odometry)
+        pe, re = errors(decision.pose, truth)
         tracked.append(
-            Frame(
-                index, seconds, pair.overlap, overlap, *errors(pose, pair.relative_pose), confident
-            )
+            Frame(index, seconds, pair.overlap, decision.overlap, pe, re, decision.confident)
         )
     return single, tracked
 
@@ -205,7 +114,6 @@ def evaluate_tracks(
     progress: Any = None,
 ) -> dict[str, Any]:
     """`v2x evaluate --sequences`: {"single_frame": ..., "tracked": ...} with the same keys."""
-    from nope import geometry
     from nope.checkpoint import load_model
     from nope.dataset import Dataset
     from v2x.over_codec import checkpoint_codebooks
@@ -213,7 +121,6 @@ def evaluate_tracks(
     model, state = load_model(checkpoint)
     model.compile()
     book = list(checkpoint_codebooks(state).values())
-    noise_conf = {**geometry.default_conf}
     tracker_conf = tracker_conf or TrackerConfig()
     decisions = decisions or TrackedDecisions()
     single, tracked, sizes = [], [], []
@@ -222,9 +129,7 @@ def evaluate_tracks(
             break
         pairs, odometry, packet_sizes = received_track(track, budget, book)
         predictions = predict_track(model, pairs)
-        one, many = run_track(
-            index, track, pairs, odometry, predictions, tracker_conf, decisions, noise_conf
-        )
+        one, many = run_track(index, track, pairs, odometry, predictions, tracker_conf, decisions)
         single.extend(one)
         tracked.extend(many)
         sizes.extend(packet_sizes)

@@ -1,0 +1,151 @@
+"""What the ego decides at one frame of one teammate, with the tracker's memory.
+
+The single-frame method (nope.predict) decides from the pair alone. With a track:
+
+- the matcher's pose, with the covariance its inliers give (`matcher_fix`), goes to the
+  tracker; a fix the tracker accepts is an overlap, and a fix it rejects as inconsistent
+  with a confident track is a look-alike alignment: no overlap;
+- without a fix, prior-guided matching: under the track's predicted pose and covariance,
+  a correspondence the prior allows (`gate_correspondences`) with a match probability of
+  at least `guided_min_probability` confirms overlap, so that a single shared object can,
+  while look-alikes far from the prediction are refused by the gate;
+- the pose is the track's, at every frame of a confident track (overlap or not), and the
+  fix's own at a frame whose fix started or refreshed a tentative track.
+
+`TrackedEgo.decide` is the one place this happens, for `v2x evaluate --sequences` and for
+the emulator's ego alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nope import geometry
+from nope.geometry import PointNoise
+from nope.graph import ObservationGraph
+from nope.odometry import Odometry, pose_from_se2, se2_from_pose
+from nope.tracking.config import TrackerConfig
+from nope.tracking.fixes import Fix, fix_covariance
+from nope.tracking.gating import gate_correspondences
+from nope.tracking.track import PacketOutcome, TrackEstimate, TrackState
+from nope.tracking.tracker import Tracker
+
+ACCEPTED = (PacketOutcome.STARTED, PacketOutcome.ACCEPTED)
+CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
+
+
+@dataclass(frozen=True)
+class TrackedDecisions:
+    """How the tracked method decides; chosen on training towns, never on the test split."""
+
+    guided_min_probability: float = 0.2  # a gated correspondence this likely confirms overlap
+
+
+@dataclass(frozen=True)
+class FrameDecision:
+    """The tracked method's decision on one teammate at one frame."""
+
+    overlap: bool
+    pose: np.ndarray | None  # [7] the teammate in the ego frame, None without one
+    confident: bool  # the pose comes from a confirmed or coasting track
+    outcome: PacketOutcome  # what the tracker made of the packet
+    guided: bool  # the overlap was confirmed by prior-guided matching
+    estimate: TrackEstimate | None  # the track after this frame
+
+
+def matcher_fix(
+    ego: ObservationGraph, mate: ObservationGraph, prediction: Any, noise_conf: dict
+) -> Fix | None:
+    """The matcher's pose (a nope.predict.PairPrediction) as a tracker fix, with the
+    covariance its inliers give; None without a geometric pose of two matches or more."""
+    if not (prediction.overlap and prediction.geometric_success) or len(prediction.matches) < 2:
+        return None
+    ego_points = ego.positions[prediction.matches[:, 0]]
+    mate_points = mate.positions[prediction.matches[:, 1]]
+    covariance = fix_covariance(
+        ego_points,
+        mate_points,
+        se2_from_pose(prediction.pose),
+        PointNoise.of(ego_points, noise_conf),
+        PointNoise.of(mate_points, noise_conf),
+    )
+    return Fix.from_pose(prediction.pose, covariance, prediction.num_inliers)
+
+
+def guided_overlap(
+    ego: ObservationGraph,
+    mate: ObservationGraph,
+    match_probs: np.ndarray | None,
+    prior: tuple[np.ndarray, np.ndarray],
+    noise_conf: dict,
+    min_probability: float,
+) -> bool:
+    """Does a correspondence the prior allows have a match probability of min_probability?"""
+    if match_probs is None or not match_probs.size:
+        return False
+    ego_noise = PointNoise.of(ego.positions, noise_conf)
+    mate_noise = PointNoise.of(mate.positions, noise_conf)
+    allowed = gate_correspondences(
+        ego.positions, mate.positions, prior[0], prior[1], ego_noise, mate_noise
+    )
+    return bool(np.any(allowed & (match_probs >= min_probability)))
+
+
+class TrackedEgo:
+    """The ego's tracked decisions over its teammates: a Tracker and the rules above."""
+
+    def __init__(
+        self,
+        conf: TrackerConfig | None = None,
+        decisions: TrackedDecisions | None = None,
+        noise_conf: dict | None = None,
+    ) -> None:
+        self.tracker = Tracker(conf)
+        self.decisions = decisions or TrackedDecisions()
+        self.noise_conf = {**geometry.default_conf, **(noise_conf or {})}
+
+    def ego_odometry(self, odometry: Odometry) -> None:
+        self.tracker.ego_odometry(odometry)
+
+    def decide(
+        self,
+        teammate: Hashable,
+        step: int,
+        ego: ObservationGraph,
+        mate: ObservationGraph,
+        prediction: Any,
+        mate_odometry: Odometry | None,
+    ) -> FrameDecision:
+        """One frame: the pair's graphs as received, NOPE's prediction on them, and the
+        teammate's odometry from its packet. The ego's odometry of `step` must be in."""
+        confident_before = self.tracker.state(teammate) in CONFIDENT
+        prior = self.tracker.predict(teammate, step, mate_odometry) if confident_before else None
+        fix = matcher_fix(ego, mate, prediction, self.noise_conf)
+        outcome = self.tracker.receive(teammate, step, odometry=mate_odometry, fix=fix)
+        guided = False
+        if fix is not None:
+            overlap = outcome in ACCEPTED or not confident_before
+        else:
+            guided = prior is not None and guided_overlap(
+                ego,
+                mate,
+                prediction.match_probs,
+                prior,
+                self.noise_conf,
+                self.decisions.guided_min_probability,
+            )
+            overlap = guided
+        estimate = next((e for e in self.tracker.frame(step) if e.teammate == teammate), None)
+        pose, confident = None, False
+        if estimate is not None and (
+            estimate.confident or (fix is not None and outcome in ACCEPTED)
+        ):
+            pose, confident = pose_from_se2(estimate.pose), estimate.confident
+        return FrameDecision(overlap, pose, confident, outcome, guided, estimate)
+
+    def leave(self, teammate: Hashable) -> None:
+        self.tracker.leave(teammate)
