@@ -43,7 +43,10 @@ class TrackerConfig:
     # Coasting and dropping
     coast_after_s: float = 0.25  # a confirmed track without an accepted fix this long coasts
     max_packet_gap_s: float = 1.5  # a track without a packet for this long ends (silent)
-    max_position_sigma_m: float = 2.0  # ... or whose position sigma (largest axis) exceeds this
+    # ... or whose position sigma (largest axis) exceeds this. 5 m, chosen on 100 training
+    # tracks (seed 8080): pose availability 0.764 at 2 m, 0.788 at 5 and 10 m, false-track
+    # rate 0.43 % and 0.54 %.
+    max_position_sigma_m: float = 5.0
     max_yaw_sigma_deg: float = 15.0  # ... or whose yaw sigma exceeds this
 
     # Odometry: what the tracker assumes of every vehicle's odometer (the world's model),

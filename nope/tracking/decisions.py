@@ -42,7 +42,11 @@ CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
 class TrackedDecisions:
     """How the tracked method decides; chosen on training towns, never on the test split."""
 
-    guided_min_probability: float = 0.2  # a gated correspondence this likely confirms overlap
+    # A gated correspondence this likely confirms overlap. Chosen on 100 training tracks of
+    # tracks8080 (seed 8080): tracked overlap accuracy 0.773 without prior-guided matching,
+    # 0.871 at 0.3, 0.880 at 0.2, 0.891 at 0.05, the same NDA (0.981 to 0.983); below 0.05
+    # the figures stay within 0.001.
+    guided_min_probability: float = 0.05
 
 
 @dataclass(frozen=True)
