@@ -4,6 +4,7 @@ dataset and an untrained checkpoint, and must write a well-formed JSON and non-e
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -17,6 +18,7 @@ from bench import (
     packet_size,
     rate_distortion,
     tau_figure,
+    tracking,
 )
 from nope.dataset import Dataset
 from v2x.over_codec import codebook_to_state, fit_codebook
@@ -256,3 +258,41 @@ def test_blas_priming_probe_runs_in_a_fresh_process():
     priming = codec_bench.blas_priming(runs=50)
     assert set(priming) == {"before_us", "after_us"}
     assert all(0 < value < 1e5 for value in priming.values())
+
+
+def test_tracking(tmp_path, tracks_dataset, checkpoint):
+    argv = ["--out", str(tmp_path), "--data", str(tracks_dataset), "--panels", "2"]
+    assert tracking.main([*argv, "--checkpoint", str(checkpoint)]) == 0
+    result = read(tmp_path / "tracking.json")
+    keys = set(tracking.LABELS) | {"tracks", "tracks_with_fix", "frames"}
+    for method in ("single_frame", "tracked"):
+        assert keys <= set(result[method])
+        assert result[method]["tracks"] == 3 and result[method]["frames"] == 3 * 30
+        for key in tracking.LABELS:
+            assert number(result[method][key], allow_none=True), (method, key)
+    update = result["update_ms"]
+    assert update["frames"] == 90 and update["target_ms"] == 1.0
+    assert 0 < update["median_ms"] <= update["p95_ms"] <= update["max_ms"]
+    assert len(result["pe_over_time"]) == 2 == len(result["figure_tracks"])
+    for record in result["pe_over_time"]:
+        assert len(record["seconds"]) == len(record["overlap_true"]) == 30
+        assert len(record["single_frame_pe_m"]) == len(record["tracked_pe_m"]) == 30
+        assert all(number(v, allow_none=True) for v in record["tracked_pe_m"])
+    assert_png(tmp_path / "tracking.png")
+    image = cv2.imread(str(tmp_path / "tracking.png"))
+    assert image.shape == (tracking.FIGURE_PX[1], tracking.FIGURE_PX[0], 3)
+    assert tracking.main(["--out", str(tmp_path), "--data", str(tmp_path / "missing")]) == 2
+
+
+def test_tracking_draws_tracks_that_cross_overlap_first():
+    def record(share, single=True):
+        overlap = [k < 10 * share for k in range(10)]
+        return {
+            "overlap_true": overlap,
+            "single_frame_pe_m": [1.0 if single else None] * 10,
+            "tracked_pe_m": [0.5] * 10,
+        }
+
+    records = [record(1.0), record(0.5), record(0.5, single=False), record(0.3), record(0.6)]
+    assert tracking.pick_tracks(records, 2) == [1, 4]  # evenly spaced over 1, 3, 4
+    assert tracking.pick_tracks(records, 4) == [0, 1, 3, 4]  # then the others, in order

@@ -1,14 +1,19 @@
-"""The pair figure of `v2x show`: size, labelled views, one colour per meaning, a bird's-eye
-panel that keeps both vehicles in view, and the result written on it."""
+"""The figures of `v2x show`. The pair figure: size, labelled views, one colour per meaning, a
+bird's-eye panel that keeps both vehicles in view, and the result written on it. The track
+figure (--track): truth against the tracked estimate, its ellipses, the single-frame poses,
+a panel that keeps the whole trajectory inside."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
 import pytest
+from matplotlib.colors import to_hex
+from matplotlib.lines import Line2D
 
 from nope.dataset import Dataset, PairRecord
 from nope.pose import quaternion_from_yaw
+from v2x import cli
 from v2x.birds_eye import birds_eye_limits, yaw_of
 from v2x.figures import (
     FIGURE_WIDTH_PX,
@@ -21,6 +26,15 @@ from v2x.figures import (
     write_png,
 )
 from v2x.palette import PALETTE, distinct
+from v2x.track_figure import (
+    TRACK_FIGURE_HEIGHT_PX,
+    TRACK_FIGURE_WIDTH_PX,
+    TrackScene,
+    draw_track,
+    load_track_scene,
+    locate_track,
+)
+from v2x.track_timeline import overlap_periods
 
 
 @pytest.fixture(scope="module")
@@ -163,3 +177,138 @@ def test_pair_figure_and_write_png_round_trip(test_split, tmp_path):
     assert np.array_equal(cv2.imread(str(path)), image)
     with pytest.raises(ValueError, match="cannot write"):
         write_png(tmp_path / "pair.gif", image)
+
+
+# --- the track figure (`v2x show --track K`) -----------------------------------------------
+
+
+def synthetic_scene(steps: int = 60, stray_fix: bool = False) -> TrackScene:
+    """The ego drives ahead at 8 m/s, the teammate crosses 30 m ahead; the tracked pose
+    follows 0.3 m off with a covariance that grows while the views do not overlap."""
+    seconds = np.arange(steps) / 10.0
+    ego = np.stack([8.0 * seconds, np.zeros(steps), np.zeros(steps)], axis=1)
+    truth = np.stack([30.0 + 2 * seconds, -20.0 + 6 * seconds, np.full(steps, 1.2)], axis=1)
+    overlap = (seconds < 2.0) | (seconds >= 4.5)
+    tracked = truth + np.array([0.3, 0.0, 0.0])
+    tracked[:5] = np.nan  # no pose before the first fix
+    sigma = np.where(overlap, 0.2, 0.2 + 0.4 * np.abs(seconds - 2.0))
+    covariance = sigma[:, None, None] ** 2 * np.eye(2)
+    single = np.where(overlap[:, None], truth + np.array([0.0, 0.8, 0.0]), np.nan)
+    if stray_fix:
+        single[10] = [5000.0, 5000.0, 0.0]
+    metrics = {"pose_availability": 0.9, "pe_median_m": 0.3, "overlap_accuracy": 0.95}
+    metrics |= {"re_median_deg": 0.2, "time_to_first_fix_s": 0.5}
+    return TrackScene(
+        split="test",
+        index=7,
+        ego_vehicle=2,
+        mate_vehicle=5,
+        seconds=seconds,
+        overlap=overlap,
+        ego=ego,
+        truth=truth,
+        tracked=tracked,
+        tracked_covariance=covariance,
+        tracked_confident=np.isfinite(tracked[:, 0]),
+        single=single,
+        single_pe=np.where(overlap, 0.8, np.nan),
+        tracked_pe=np.where(np.isfinite(tracked[:, 0]), 0.3, np.nan),
+        metrics={"single_frame": dict(metrics, pose_availability=0.5), "tracked": metrics},
+        buildings=np.array([[[40.0, 5.0], [60.0, 5.0], [60.0, 25.0], [40.0, 25.0]]]),
+    )
+
+
+def test_track_figure_draws_truth_estimate_ellipses_and_fixes():
+    scene = synthetic_scene()
+    drawn = draw_track(scene)
+    image = drawn.render()
+    assert image.shape == (TRACK_FIGURE_HEIGHT_PX, TRACK_FIGURE_WIDTH_PX, 3)
+    truth, tracked = drawn.artists["truth"], drawn.artists["tracked"]
+    assert truth.get_color() == PALETTE["teammate"]
+    assert tracked.get_color() == PALETTE["tracked estimate"]
+    assert np.allclose(truth.get_xydata(), scene.truth[:, :2])
+    assert np.allclose(tracked.get_xydata(), scene.tracked[:, :2], equal_nan=True)
+    # 2-sigma ellipses every second from the first pose (step 5): 5, 15, ..., 55
+    ellipses = drawn.artists["ellipses"]
+    assert [e.center for e in ellipses] == [tuple(scene.tracked[k, :2]) for k in range(5, 60, 10)]
+    for ellipse, k in zip(ellipses, range(5, 60, 10)):
+        sigma = np.sqrt(scene.tracked_covariance[k][0, 0])
+        assert ellipse.width == pytest.approx(4 * sigma) and ellipse.axes is drawn.birds_eye
+    assert ellipses[3].width > ellipses[0].width  # grown while the views did not overlap
+    # the close-up shows the largest ellipse, at 3.5 s, and the truth of that frame
+    assert "zoom at 3.5 s" in drawn.zoom.get_title(loc="right")
+    (x0, x1), (y0, y1) = drawn.zoom.get_xlim(), drawn.zoom.get_ylim()
+    for x, y in (scene.tracked[35, :2], scene.truth[35, :2]):
+        assert x0 < x < x1 and y0 < y < y1
+    assert x1 - x0 < 20  # a close-up
+    fixes = drawn.artists["single"].get_offsets()
+    assert np.sum(np.all(np.isfinite(fixes), axis=1)) == int(scene.overlap.sum())
+    # two overlap periods, marked under the truth and shaded over time
+    assert len(drawn.artists["overlap"]) == 2
+    assert overlap_periods(scene.seconds, scene.overlap) == [(0, 19), (45, 59)]
+    labels = " ".join(text.get_text() for text in drawn.legend.get_texts())
+    assert "tracked estimate (55 of 60 frames)" in labels and "2σ position ellipse" in labels
+    assert "single-frame pose" in labels and "frames whose views truly overlap" in labels
+
+
+def test_track_panel_keeps_the_whole_trajectory_and_its_text_inside():
+    drawn = draw_track(synthetic_scene(stray_fix=True))
+    drawn.render()  # applies the equal aspect
+    box = drawn.birds_eye.bbox
+    scene = synthetic_scene()
+    for points in (scene.ego[:, :2], scene.truth[:, :2], scene.tracked[5:, :2]):
+        u, v = drawn.birds_eye.transData.transform(points).T
+        assert np.all((box.x0 < u) & (u < box.x1) & (box.y0 < v) & (v < box.y1))
+    (x0, x1) = drawn.birds_eye.get_xlim()
+    assert x1 - x0 < 500  # the stray fix 5 km off does not shrink the scene
+    assert drawn.off_panel == 1
+    assert any("1 too far off to show" in t.get_text() for t in drawn.legend.get_texts())
+    renderer = drawn.figure.canvas.get_renderer()
+    width = drawn.figure.bbox.width
+    for text in drawn.figure.texts + [drawn.legend.get_title()]:
+        extent = text.get_window_extent(renderer)
+        assert 0 <= extent.x0 and extent.x1 <= width, text.get_text()
+    assert drawn.legend.get_window_extent(renderer).x1 <= width
+
+
+def test_track_figure_colours_are_distinct_per_meaning():
+    drawn = draw_track(synthetic_scene())
+    colours = []
+    for handle in drawn.legend.legend_handles:
+        colours.append(
+            to_hex(handle.get_color() if isinstance(handle, Line2D) else handle.get_facecolor())
+        )
+    keys = ["ego", "teammate", "overlap period", "tracked estimate", "estimate"]
+    keys += ["reference line", "building"]
+    assert colours == [PALETTE[k].lower() for k in keys]  # a tuple entry: its line first
+    assert distinct(colours)
+
+
+def test_track_scene_places_estimates_with_the_egos_true_pose(tracks_dataset):
+    dataset = Dataset(tracks_dataset, "test")
+    scene = load_track_scene(dataset, 1)
+    assert len(scene.seconds) == 30 and scene.split == "test" and scene.index == 1
+    assert np.allclose(scene.ego[0], 0.0)  # the frame of the ego at the track's start
+    posed = np.isfinite(scene.tracked_pe)
+    assert posed.any()
+    gap = np.linalg.norm(scene.tracked[posed, :2] - scene.truth[posed, :2], axis=1)
+    assert np.allclose(gap, scene.tracked_pe[posed], atol=0.05)  # the panel shows the error
+    assert scene.buildings is not None and scene.buildings.shape[1:] == (4, 2)
+    with pytest.raises(IndexError, match="track 3 out of range"):
+        locate_track(dataset, 3)
+
+
+def test_show_track_writes_the_figure_and_refuses_what_it_cannot_draw(
+    tracks_dataset, small_dataset, tmp_path, capsys
+):
+    png = tmp_path / "track.png"
+    assert cli.main(["show", str(tracks_dataset), "--track", "0", "--out", str(png)]) == 0
+    assert cv2.imread(str(png)).shape == (TRACK_FIGURE_HEIGHT_PX, TRACK_FIGURE_WIDTH_PX, 3)
+    assert "track 0: 30 frames" in capsys.readouterr().out
+    assert cli.main(["show", str(tracks_dataset), "--track", "9", "--out", str(png)]) == 2
+    assert "track 9 out of range: the test split has 3 tracks" in capsys.readouterr().err
+    assert cli.main(["show", str(small_dataset), "--track", "0", "--out", str(png)]) == 2
+    assert "holds pairs, not tracks" in capsys.readouterr().err
+    bad = tmp_path / "track.gif"
+    assert cli.main(["show", str(tracks_dataset), "--track", "0", "--out", str(bad)]) == 2
+    assert not bad.exists()

@@ -92,13 +92,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(run=cmd_stats)
 
-    p = sub.add_parser("show", help="draw one pair: both views, matches, bird's-eye view")
+    p = sub.add_parser(
+        "show",
+        help="draw one pair (both views, matches, bird's-eye view), or with --track one track",
+    )
     p.add_argument("dataset", help="dataset directory")
     p.add_argument("--pair", type=int, default=0, help="pair index within the split")
+    p.add_argument(
+        "--track",
+        type=count,
+        metavar="K",
+        help="a dataset of tracks: draw track K (truth against the tracked estimate, its "
+        "covariance ellipses, the single-frame poses, the error over time) instead of a pair",
+    )
     p.add_argument("--split", choices=["train", "test"], default="test")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.add_argument(
-        "--checkpoint", help="draw this model's matches and pose estimate (default: the truth)"
+        "--checkpoint",
+        help="draw this model's matches and pose estimate (default: the truth; with --track, "
+        "the shipped model)",
     )
     p.set_defaults(run=cmd_show)
 

@@ -33,6 +33,7 @@ BENCHMARKS = {
     "inference": "bench.inference",
     "tau": "bench.tau_figure",
     "channel": "bench.channel_bench",
+    "tracking": "bench.tracking",
 }
 
 
@@ -164,21 +165,44 @@ def _model_on_pair(dataset, k: int, checkpoint: str):
     return matches, estimate, out.overlap
 
 
+def _track_image(dataset, k: int, checkpoint: str | None):
+    """The track figure of track k (v2x.track_figure), and its result as one line."""
+    from v2x.track_figure import load_track_scene, track_figure
+
+    try:
+        scene = load_track_scene(dataset, k, checkpoint)
+    except (IndexError, FileNotFoundError, ValueError) as error:
+        raise CommandError(str(error)) from None
+    single, tracked = scene.metrics["single_frame"], scene.metrics["tracked"]
+    cells = [
+        f"{m['pose_availability']:.2f}" if m["pose_availability"] is not None else "-"
+        for m in (single, tracked)
+    ]
+    print(
+        f"track {k}: {len(scene.seconds)} frames, views overlap in {scene.overlap.mean():.0%}; "
+        f"pose availability single frame {cells[0]}, tracked {cells[1]}"
+    )
+    return track_figure(scene)
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     from nope.dataset import Dataset
     from v2x.figures import SUPPORTED_EXTENSIONS, pair_figure, write_png
 
     check_file(args.out, f"--out {args.out}", SUPPORTED_EXTENSIONS)
     dataset = Dataset(args.dataset, args.split)
-    matches = estimate = overlap = None
-    if args.checkpoint:
-        matches, estimate, overlap = _model_on_pair(dataset, args.pair, args.checkpoint)
-    try:
-        image = pair_figure(
-            dataset, args.pair, matches=matches, estimate=estimate, model_overlap=overlap
-        )
-    except IndexError as error:
-        raise CommandError(str(error)) from None
+    if args.track is not None:
+        image = _track_image(dataset, args.track, args.checkpoint)
+    else:
+        matches = estimate = overlap = None
+        if args.checkpoint:
+            matches, estimate, overlap = _model_on_pair(dataset, args.pair, args.checkpoint)
+        try:
+            image = pair_figure(
+                dataset, args.pair, matches=matches, estimate=estimate, model_overlap=overlap
+            )
+        except IndexError as error:
+            raise CommandError(str(error)) from None
     written = Path(args.out)
     try:
         write_png(written, image)

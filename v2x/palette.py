@@ -16,6 +16,9 @@ PALETTE = {
     "teammate": "#000000",  # black: the teammate at its true pose
     "estimate": "#E69F00",  # orange: the teammate where the model puts it
     "building": "#D9D9D9",  # light grey
+    "tracked estimate": "#882255",  # wine: the teammate where the tracker puts it
+    "overlap period": "#56B4E9",  # sky blue: frames whose views truly overlap
+    "reference line": "#7F7F7F",  # mid grey, dotted: a bound drawn for reference
 }
 
 LINE_EDGE = "#202020"  # a thin dark edge keeps every line visible on sky, road and white

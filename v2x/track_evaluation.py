@@ -9,7 +9,9 @@ are judged on the same frames by nope.sequence_metrics.
 
 from __future__ import annotations
 
-from dataclasses import replace
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -19,7 +21,7 @@ from nope.dataset import PairRecord, Track, true_correspondences
 from nope.geometry import rotation_error_deg, translation_error
 from nope.sequence_metrics import Frame, sequence_metrics
 from nope.tracking import TrackerConfig
-from nope.tracking.decisions import TrackedDecisions, TrackedEgo
+from nope.tracking.decisions import FrameDecision, TrackedDecisions, TrackedEgo
 
 MATE = "teammate"  # the tracker's name for the one teammate of a track
 BATCH = 32  # pairs per network call
@@ -72,6 +74,85 @@ def errors(pose7: np.ndarray | None, truth7: np.ndarray) -> tuple[float | None, 
     return float(translation_error(pose7, truth7)), float(rotation_error_deg(pose7, truth7))
 
 
+@dataclass(frozen=True)
+class TrackStep:
+    """One frame of a track as both methods saw it."""
+
+    step: int  # world step
+    seconds: float  # since the track's first step
+    pair: PairRecord  # as received (the teammate's graph after the codec)
+    prediction: Any  # NOPE's nope.predict.PairPrediction: the single-frame method
+    decision: FrameDecision  # the tracked method's
+    decide_s: float  # wall time of TrackedEgo.decide (the network is not in it)
+    ego_odometry_s: float  # wall time of TrackedEgo.ego_odometry
+
+    @property
+    def single_pose(self) -> np.ndarray | None:
+        """The single-frame method's pose [7], None when it declared no overlap."""
+        return self.prediction.pose if self.prediction.overlap else None
+
+
+@dataclass(frozen=True)
+class TrackRun:
+    """One track through the codec, NOPE and the tracked method."""
+
+    index: int  # within the split
+    track: Track
+    steps: list[TrackStep]
+    packet_sizes: list[int]
+    network_s: float  # wall time of NOPE's predictions on the whole track
+
+
+def decide_track(
+    track: Track,
+    pairs: list[PairRecord],
+    mate_odometry: list[Any],
+    predictions: list[Any],
+    tracker_conf: TrackerConfig,
+    decisions: TrackedDecisions,
+) -> list[TrackStep]:
+    """The tracked method over one track, frame by frame, timed."""
+    ego = TrackedEgo(tracker_conf, decisions)
+    out = []
+    start = int(track.steps[0])
+    for pair, odometry, ego_odometry, prediction, step in zip(
+        pairs, mate_odometry, track.ego_odometry, predictions, track.steps.tolist()
+    ):
+        began = time.perf_counter()
+        ego.ego_odometry(ego_odometry)
+        between = time.perf_counter()
+        decision = ego.decide(MATE, step, pair.ego, pair.mate, prediction, odometry)
+        done = time.perf_counter()
+        seconds = (step - start) / 10.0
+        out.append(
+            TrackStep(step, seconds, pair, prediction, decision, done - between, between - began)
+        )
+    return out
+
+
+def frames_of(index: int, steps: list[TrackStep]) -> tuple[list[Frame], list[Frame]]:
+    """(single-frame, tracked) frames of one track, for nope.sequence_metrics."""
+    single, tracked = [], []
+    for s in steps:
+        truth = s.pair.relative_pose
+        single.append(
+            Frame(
+                index,
+                s.seconds,
+                s.pair.overlap,
+                s.prediction.overlap,
+                *errors(s.single_pose, truth),
+            )
+        )
+        pe, re = errors(s.decision.pose, truth)
+        tracked.append(
+            Frame(
+                index, s.seconds, s.pair.overlap, s.decision.overlap, pe, re, s.decision.confident
+            )
+        )
+    return single, tracked
+
+
 def run_track(
     index: int,
     track: Track,
@@ -82,25 +163,44 @@ def run_track(
     decisions: TrackedDecisions,
 ) -> tuple[list[Frame], list[Frame]]:
     """(single-frame, tracked) frames of one track."""
-    ego = TrackedEgo(tracker_conf, decisions)
-    single, tracked = [], []
-    start = int(track.steps[0])
-    for pair, odometry, ego_odometry, prediction, step in zip(
-        pairs, mate_odometry, track.ego_odometry, predictions, track.steps.tolist()
-    ):
-        seconds = (step - start) / 10.0
-        truth = pair.relative_pose
-        single_pose = prediction.pose if prediction.overlap else None
-        single.append(
-            Frame(index, seconds, pair.overlap, prediction.overlap, *errors(single_pose, truth))
-        )
-        ego.ego_odometry(ego_odometry)
-        decision = ego.decide(MATE, step, pair.ego, pair.mate, prediction, odometry)
-        pe, re = errors(decision.pose, truth)
-        tracked.append(
-            Frame(index, seconds, pair.overlap, decision.overlap, pe, re, decision.confident)
-        )
-    return single, tracked
+    steps = decide_track(track, pairs, mate_odometry, predictions, tracker_conf, decisions)
+    return frames_of(index, steps)
+
+
+def evaluate_track(
+    model: Any,
+    book: Any,
+    index: int,
+    track: Track,
+    budget: int | None = None,
+    tracker_conf: TrackerConfig | None = None,
+    decisions: TrackedDecisions | None = None,
+) -> TrackRun:
+    """One track: packets through the codec, NOPE's predictions, the tracked decisions."""
+    pairs, odometry, sizes = received_track(track, budget, book)
+    began = time.perf_counter()
+    predictions = predict_track(model, pairs)
+    network_s = time.perf_counter() - began
+    steps = decide_track(
+        track,
+        pairs,
+        odometry,
+        predictions,
+        tracker_conf or TrackerConfig(),
+        decisions or TrackedDecisions(),
+    )
+    return TrackRun(index, track, steps, sizes, network_s)
+
+
+def load(checkpoint: str | None = None, compiled: bool = True) -> tuple[Any, list]:
+    """The model (traced when `compiled`) and the codebooks its checkpoint carries."""
+    from nope.checkpoint import load_model
+    from v2x.over_codec import checkpoint_codebooks
+
+    model, state = load_model(checkpoint)
+    if compiled:
+        model.compile()
+    return model, list(checkpoint_codebooks(state).values())
 
 
 def evaluate_tracks(
@@ -112,27 +212,27 @@ def evaluate_tracks(
     tracker_conf: TrackerConfig | None = None,
     decisions: TrackedDecisions | None = None,
     progress: Any = None,
+    on_track: Callable[[TrackRun], None] | None = None,
 ) -> dict[str, Any]:
-    """`v2x evaluate --sequences`: {"single_frame": ..., "tracked": ...} with the same keys."""
-    from nope.checkpoint import load_model
-    from nope.dataset import Dataset
-    from v2x.over_codec import checkpoint_codebooks
+    """`v2x evaluate --sequences`: {"single_frame": ..., "tracked": ...} with the same keys.
 
-    model, state = load_model(checkpoint)
-    model.compile()
-    book = list(checkpoint_codebooks(state).values())
+    on_track, when given, receives every TrackRun (the frames behind the figures)."""
+    from nope.dataset import Dataset
+
+    model, book = load(checkpoint)
     tracker_conf = tracker_conf or TrackerConfig()
     decisions = decisions or TrackedDecisions()
     single, tracked, sizes = [], [], []
     for index, track in enumerate(Dataset(data, split).tracks()):
         if max_tracks is not None and index >= max_tracks:
             break
-        pairs, odometry, packet_sizes = received_track(track, budget, book)
-        predictions = predict_track(model, pairs)
-        one, many = run_track(index, track, pairs, odometry, predictions, tracker_conf, decisions)
+        run = evaluate_track(model, book, index, track, budget, tracker_conf, decisions)
+        one, many = frames_of(index, run.steps)
         single.extend(one)
         tracked.extend(many)
-        sizes.extend(packet_sizes)
+        sizes.extend(run.packet_sizes)
+        if on_track is not None:
+            on_track(run)
         if progress is not None:
             progress(1)
     if not single:
