@@ -23,10 +23,13 @@ import pytest
 
 import codec
 from nope.graph import ObservationGraph
+from nope.pose import relative_pose
 from v2x.cli import main
 from v2x.ego import ground_truth, snapshot
+from v2x.ego_tracking import EgoTracking
 from v2x.emulator.options import EmulateOptions
-from v2x.emulator.report import Report, max_window_bytes, parts_dir_for
+from v2x.emulator.report import Report, max_window_bytes, parts_dir_for, summary_text
+from v2x.inference_worker import PairResult
 from v2x.shaper import DEFAULT_DEPTH_BYTES, on_air_size
 from v2x.transport import free_endpoint, open_session, run_router
 from v2x.world import World
@@ -108,6 +111,165 @@ def test_report_counts_events():
     assert [x["vehicle"] for x in r["membership"]["left"]] == ["1"]
     assert r["channel"]["received_bytes"] == 105
     assert [e["proc"] for e in r["run"]["errors"]] == ["channel", "router"]
+
+
+def perfect_prediction(truth, nodes: tuple[int, int]) -> PairResult:
+    """What a perfect matcher would answer: the true matches, with two of them the true
+    pose, and match probabilities of 1 for the true matches, 0 elsewhere."""
+    found = len(truth.matches) >= 2
+    pose = truth.pose if found else np.full(7, np.nan)
+    probs = np.zeros(nodes, np.float16)
+    probs[truth.matches[:, 0], truth.matches[:, 1]] = 1
+    source = "geometric" if found else "none"
+    return PairResult(truth.matches, found, pose, source, found, len(truth.matches), probs)
+
+
+def test_ego_tracking_follows_teammates_late_lost_and_leaving():
+    events: list[dict[str, Any]] = []
+    tracking = EgoTracking(lambda kind, **fields: events.append({"event": kind, **fields}), 0)
+    world = World(None, SEED)
+    history, packets, pairs = {}, {}, []
+
+    def decide(mate: int, step: int) -> None:
+        own, past = history[step]
+        packet = packets[(mate, step)]
+        truth = ground_truth(past, own, mate, packet, max_nodes=128)
+        nodes = (own.graph.num_nodes, packet.graph.num_nodes)
+        fields = tracking.decide(
+            mate, step, own.graph, packet.graph, packet.odometry,
+            perfect_prediction(truth, nodes), truth.pose,
+        )  # fmt: skip
+        pairs.append({"mate": mate, "step": step, "truth": truth, **fields})
+
+    for s in range(26):
+        world.step(1 if s else 0)
+        history[s] = (world.observe(0), snapshot(world))
+        for mate in (1, 2):
+            graph, odometry = world.observe(mate).graph, world.odometry(mate)
+            data = codec.encode(graph, sender_id=mate, timestamp_ns=s * 10**8, odometry=odometry)
+            packets[(mate, s)] = codec.decode(data)
+        # The ego's odometry of s comes first: every packet of s is decided after it.
+        tracking.ego_odometry(world.odometry(0))
+        # The packets of the step before arrive, but 1's of 8 and 9 are lost and 2's of 12
+        # comes three steps late.
+        lost = {(1, 8), (1, 9), (2, 12)}
+        for mate in (1, 2):
+            if s >= 1 and (mate, s - 1) not in lost:
+                decide(mate, s - 1)
+        if s == 15:
+            decide(2, 12)
+        if s == 20:
+            tracking.leave(1)
+        here = world.vehicle_pose(0)
+        tracking.frame(s, lambda mate, here=here: relative_pose(here, world.vehicle_pose(mate)))
+
+    frames = [e for e in events if e["event"] == "track_frame"]
+    assert [e["step"] for e in frames] == list(range(26))
+    tracks = [e for e in events if e["event"] == "track"]
+    late = next(p for p in pairs if p["mate"] == 2 and p["step"] == 12)
+    assert late["track_outcome"] == "accepted"  # inserted at its own step, not refused
+    for mate in (1, 2):
+        mine = [e for e in tracks if e["teammate"] == mate]
+        first = mine[0]["step"]
+        assert first <= 3 and mine[0]["fix_accepted"] is True
+        live = [e for e in mine if e["state"] != "dropped"]
+        end = 19 if mate == 1 else 25  # 1 left at 20
+        assert [e["step"] for e in live] == list(range(first, end + 1))  # every frame
+        assert all(e["posed"] and e["pe_m"] < 2.0 and e["re_deg"] < 5.0 for e in live)
+        assert all(len(e["pose"]) == 3 and len(e["covariance"]) == 9 for e in live)
+        # Overlap as the truth has it, also with a single common object (prior-guided).
+        mine = [p for p in pairs if p["mate"] == mate and p["step"] < end]
+        assert all(p["tracked_overlap"] == p["truth"].overlap for p in mine)
+    # No packet of 1 was decided in the frames after 8 and 9: its pose came from memory.
+    gap = [e for e in tracks if e["teammate"] == 1 and e["step"] in (9, 10)]
+    assert [e["overlap"] for e in gap] == [None, None] and all(e["posed"] for e in gap)
+    dropped = [e for e in tracks if e["state"] == "dropped"]
+    assert [(e["teammate"], e["step"], e["drop_reason"]) for e in dropped] == [(1, 20, "left")]
+    # Its packets still on the way after that start no new track.
+    assert {p["track_outcome"] for p in pairs if p["mate"] == 1 and p["step"] >= 20} == {"left"}
+    guided = [p for p in pairs if p["guided"]]
+    assert guided and all(len(p["truth"].matches) == 1 for p in guided)
+    assert tracking.errors == 0
+
+
+# fmt: off
+def tracking_events() -> list[dict[str, Any]]:
+    """A made-up log: teammate 1 found, lost a frame and off by 6 m once; 2 a wrong
+    tentative track that is dropped; 3 found and then gone (it leaves at 0.55 s)."""
+    events: list[dict[str, Any]] = [{"proc": "ego-0", "event": "ego_start", "ego": 0, "hz": 10.0}]
+    for step in range(10):
+        events.append({"event": "track_frame", "t": step / 10 + 0.01, "step": step,
+                       "tracks": 2, "tracker_ms": 1.0, "tracker_cpu_ms": 0.5})
+
+    def pair(mate, step, truth, single, tracked, outcome, guided=False):
+        events.append({"event": "pair", "t": step / 10 + 0.05, "mate": mate, "step": step,
+                       "overlap": single, "overlap_true": truth, "tp": 0, "fp": 0, "fn": 0,
+                       "pe_m": None, "re_deg": None, "tracked_overlap": tracked,
+                       "track_outcome": outcome, "guided": guided})
+
+    def track(mate, step, state, pe=None, re=None, posed=True, reason=None):
+        events.append({"event": "track", "t": step / 10 + 0.01, "teammate": mate, "step": step,
+                       "state": state, "posed": posed, "pe_m": pe, "re_deg": re,
+                       "drop_reason": reason})
+
+    for step in range(2, 10):
+        outcome = "started" if step == 2 else "accepted" if step < 8 else "no_fix"
+        pair(1, step, True, step < 6, step < 9, outcome, guided=step == 8)
+        pair(2, step, False, step in (3, 4), step == 3,
+             {3: "started", 4: "rejected"}.get(step, "no_track"))
+    for step in range(1, 6):
+        pair(3, step, True, True, True, "started" if step == 1 else "accepted")
+    for step in (3, 4, 5, 6, 7):
+        track(1, step, "confirmed", 0.5, 1.0)
+    track(1, 9, "confirmed", 6.0, 1.0)  # a confident pose more than 5 m off
+    track(2, 4, "tentative", 30.0, 20.0)
+    track(2, 5, "tentative", 30.0, 20.0)
+    track(2, 6, "dropped", posed=False, reason="unconfirmed")
+    for step in (2, 3, 4, 5):
+        track(3, step, "confirmed", 1.0, 2.0)
+    track(3, 6, "dropped", posed=False, reason="left")
+    events.append({"event": "leave", "t": 0.55, "vehicle": "3"})
+    for e in events:
+        e.setdefault("proc", "ego-0")
+        e["ego"] = 0
+    return events
+# fmt: on
+
+
+def test_report_tracking_section():
+    report = Report(EmulateOptions(vehicles=4, duration_s=1.0), "r")
+    for e in tracking_events():
+        report.add(e)
+    r = report.build(interrupted=False, seconds=1.5)
+    t = r["tracking"]
+    # Over the teammates that overlapped (1 and 3), the steps after their first fix until
+    # they left: 1 has 5 good of 7 (3 to 9), 3 has 4 of 4 (2 to 5; it left before 6).
+    assert t["pose_availability"] == pytest.approx(9 / 11)
+    assert t["pose_availability_min"] == pytest.approx(5 / 7)
+    one, three = t["per_teammate"]["0/1"], t["per_teammate"]["0/3"]
+    assert one["pose_availability"] == pytest.approx(5 / 7) and one["first_fix_step"] == 3
+    assert three["pose_availability"] == 1.0 and three["frames_after_first_fix"] == 4
+    # From the first true overlap (1: step 2, 3: step 1): 5 of 8 and 4 of 5.
+    assert one["pose_availability_after_overlap"] == pytest.approx(5 / 8)
+    assert t["pose_availability_after_overlap"] == pytest.approx(9 / 13)
+    assert one["time_to_first_fix_s"] == three["time_to_first_fix_s"] == pytest.approx(0.1)
+    assert not t["per_teammate"]["0/2"]["overlapped"]
+    assert (t["teammates_tracked"], t["teammates_overlapped"], t["teammates_fixed"]) == (3, 2, 2)
+    # Poses: 5 x 0.5 m, 6 m, 2 x 30 m (tentative), 4 x 1 m; 1 confident pose of 10 is off.
+    assert t["posed_frames"] == 12 and t["pe_median_m"] == 1.0
+    assert t["false_track_rate"] == pytest.approx(1 / 10)
+    # The overlap decision on the 21 scored pairs, tracked and single-frame.
+    assert t["pairs"] == 21
+    assert t["overlap_accuracy"] == pytest.approx(19 / 21) and t["nda"] == pytest.approx(7 / 8)
+    assert t["single_frame"] == {"overlap_accuracy": pytest.approx(15 / 21), "nda": 0.75}
+    assert r["ego"]["overlap_accuracy"] == pytest.approx(15 / 21)  # the ego section as before
+    assert t["tracks_started"] == 3 and t["guided_overlaps"] == 1
+    assert t["outcomes"] == {"accepted": 9, "no_fix": 2, "no_track": 6, "rejected": 1,
+                             "started": 3}  # fmt: skip
+    assert t["tracks_dropped"] == {"left": 1, "unconfirmed": 1}
+    assert t["frames"] == 10 and t["tracker_ms"]["mean"] == 1.0
+    assert t["tracker_cpu_ms"]["mean"] == 0.5
+    assert "tracking  pose availability 0.818 (lowest 0.714" in summary_text(r)
 
 
 @pytest.mark.parametrize(
@@ -350,11 +512,10 @@ def test_killed_vehicle_and_garbage(start_run, checkpoint, router):
     assert report["vehicles"]["0"]["sent"] >= 40  # of 50, allowing for a busy machine
 
 
-def test_ctrl_c_stops_everything_and_reports(start_run, checkpoint):
-    run = start_run(
-        ["--vehicles", "2", "--duration", "30", "--seed", str(SEED), "--checkpoint",
-         str(checkpoint)]
-    )  # fmt: skip
+def test_ctrl_c_stops_everything_and_reports(start_run):
+    # The shipped model: in this town vehicles 0 and 1 overlap from the start, so the ego
+    # has a track of 1 within the 2 s.
+    run = start_run(["--vehicles", "2", "--duration", "30", "--seed", str(SEED)])
     go = run.wait_for_event("go")
     time.sleep(max(0.0, go["epoch_wall"] + 2.0 - time.time()))
     os.killpg(run.group, signal.SIGINT)  # what a terminal does on Ctrl-C
@@ -367,3 +528,16 @@ def test_ctrl_c_stops_everything_and_reports(start_run, checkpoint):
     assert run.events()[-1]["event"] in ("stop", "stats", "exit")  # the log is complete
     kinds = {e["event"] for e in run.events()}
     assert {"vehicle_stop", "ego_stop", "stats", "stop"} <= kinds
+    # The ego's tracker: a track event of 1 at its frames, the section filled.
+    events = run.events()
+    tracks = [e for e in events if e["event"] == "track" and e["state"] != "dropped"]
+    assert tracks and {e["teammate"] for e in tracks} == {1}
+    assert all(len(e["pose"]) == 3 and len(e["covariance"]) == 9 for e in tracks)
+    frames = [e["step"] for e in events if e["event"] == "track_frame"]
+    assert frames == sorted(set(frames)) and len(frames) >= 15
+    pairs = [e for e in events if e["event"] == "pair"]
+    assert all("tracked_overlap" in e and "track_outcome" in e for e in pairs)
+    t = report["tracking"]
+    assert t["frames"] == len(frames) and t["teammates_tracked"] == 1
+    assert t["pairs"] >= report["ego"]["pairs"] - 2  # all but those beyond the ego's odometry
+    assert t["pose_availability"] is not None and t["errors"] == 0

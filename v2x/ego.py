@@ -21,7 +21,7 @@ step, and the snapshot of that step gives the ground truth:
 Two processes. NOPE runs in an inference worker (`InferenceWorker`), a process of its own
 at a lower priority that receives batches of graph pairs through a pipe and answers with
 the predictions. The ego process itself only does short work at the normal priority:
-stamping and decoding arrivals, stepping its world, ground truth, bookkeeping. Why: a
+stamping and decoding arrivals, stepping its world, ground truth, the tracker, bookkeeping. Why: a
 Python thread that runs inference holds the interpreter lock most of the time, and when
 the operating system leaves it waiting for a core (a busy machine, or the vehicles' burst
 of work at every step), Zenoh's callback thread cannot even stamp an arrival; measured
@@ -33,6 +33,11 @@ newest: an older one still waiting is counted as a skipped pair, "superseded"); 
 batch takes the oldest waiting pairs, as many as the worker does in about `batch_s` at its
 measured cost per pair (1 to `max_batch`): full batches when it is fast, and results that
 are still fresh when it is starved of CPU.
+
+The ego remembers (v2x.ego_tracking): one nope.tracking TrackedEgo over all its teammates
+takes its own odometry at every step it observes, the tracked decision on every scored
+pair (with the packet's odometry and the worker's prediction), and the leaving of a
+teammate; every step it logs a "track" event per tracked teammate.
 """
 
 from __future__ import annotations
@@ -51,9 +56,11 @@ import zenoh
 
 from codec import DecodeError, Packet, decode
 from nope.geometry import rotation_error_deg, translation_error
+from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
-from v2x.inference_worker import InferenceWorker, WorkerError
+from v2x.ego_tracking import EgoTracking
+from v2x.inference_worker import BatchResult, InferenceWorker, PairResult, WorkerError
 from v2x.runtime import (
     Control,
     EventLog,
@@ -154,10 +161,11 @@ class Waiting:
 
 @dataclass
 class Batch:
-    """Pairs out at the inference worker, with their ground truth."""
+    """Pairs out at the inference worker, with their ground truth and the ego's graphs."""
 
     pairs: list[Waiting]
     truths: list[Truth]
+    egos: list[ObservationGraph]
 
 
 @dataclass
@@ -172,6 +180,8 @@ class EgoStats:
     skipped: dict[str, int] = field(default_factory=dict)  # skipped pairs by reason
     ticks_skipped: int = 0  # world steps the ego was too late to observe
     counts: MatchCounts = field(default_factory=MatchCounts)
+    tracker_s: float = 0.0  # the tracker's time in the ego process
+    tracking_errors: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -185,6 +195,8 @@ class EgoStats:
             "skipped_pairs": dict(self.skipped),
             "ticks_skipped": self.ticks_skipped,
             "f1": self.counts.f1,
+            "tracker_s": self.tracker_s,
+            "tracking_errors": self.tracking_errors,
         }
 
 
@@ -200,6 +212,8 @@ class Ego:
         self.log = log
         self.own = str(config.vehicle)
         self.inbox: queue.SimpleQueue[Arrival] = queue.SimpleQueue()
+        self.membership: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
+        self.tracking = EgoTracking(log.event, config.vehicle)
         self.history: OrderedDict[int, tuple[Observation, World]] = OrderedDict()
         self.waiting: dict[int, Waiting] = {}  # teammate -> its newest unscored packet
         self.out: Batch | None = None  # the batch at the worker
@@ -221,6 +235,8 @@ class Ego:
             return
         kind = "join" if sample.kind == zenoh.SampleKind.PUT else "leave"
         self.log.event(kind, ego=self.config.vehicle, vehicle=name)
+        if name != self.own:  # for the tracker, which only the loop touches
+            self.membership.put((kind, int(name)))
 
     # -- the loop
 
@@ -272,9 +288,23 @@ class Ego:
             self.world.step(s - self.world.step_index)
             own = self.world.observe(self.config.vehicle)
             self.history[s] = (own, snapshot(self.world))
+            self.track_frame(s)
         while len(self.history) > self.config.history_steps:
             self.history.popitem(last=False)
         return current
+
+    def track_frame(self, step: int) -> None:
+        """The tracker's frame of the step just observed: the ego's own odometry first (so
+        that every pair of this step is decided after it), then every track's event."""
+        try:
+            odometry = self.world.odometry(self.config.vehicle)
+        except ValueError:  # before the odometry's reference step: nothing to track with
+            return
+        self.tracking.ego_odometry(odometry)
+        here = self.world.vehicle_pose(self.config.vehicle)
+        self.tracking.frame(step, lambda mate: relative_pose(here, self.world.vehicle_pose(mate)))
+        self.stats.tracker_s = self.tracking.total_s
+        self.stats.tracking_errors = self.tracking.errors
 
     def wait_for_arrival(self, timeout: float) -> None:
         try:
@@ -283,6 +313,15 @@ class Ego:
             pass
 
     def drain(self) -> None:
+        while True:
+            try:
+                kind, mate = self.membership.get_nowait()
+            except queue.Empty:
+                break
+            if kind == "leave":
+                self.tracking.leave(mate)
+            else:
+                self.tracking.join(mate)
         while True:
             try:
                 self.handle(self.inbox.get_nowait())
@@ -364,7 +403,7 @@ class Ego:
         take = max(1, min(self.config.max_batch, int(self.config.batch_s / self.pair_cost_s)))
         for w in ready[take:]:
             self.waiting[w.mate] = w  # back in line for the next batch
-        batch = Batch([], [])
+        batch = Batch([], [], [])
         for w in ready[:take]:
             own, past = self.history[w.step]
             truth = ground_truth(past, own, w.mate, w.packet, self.worker.max_nodes)
@@ -373,11 +412,11 @@ class Ego:
             else:
                 batch.pairs.append(w)
                 batch.truths.append(truth)
+                batch.egos.append(own.graph)
         if not batch.pairs:
             return
-        egos = [self.history[w.step][0].graph for w in batch.pairs]
         try:
-            self.worker.submit(egos, [w.packet.graph for w in batch.pairs])
+            self.worker.submit(batch.egos, [w.packet.graph for w in batch.pairs])
             self.out = batch
         except WorkerError as error:
             self._worker_failed(error, batch.pairs)
@@ -395,15 +434,15 @@ class Ego:
         if result is None:
             return
         batch, self.out = self.out, None
-        if "error" in result:
-            self.log.event("inference_error", ego=self.config.vehicle, error=result["error"])
+        if result.error is not None:
+            self.log.event("inference_error", ego=self.config.vehicle, error=result.error)
             for w in batch.pairs:
                 self.skip("inference_error", w.mate, w.step)
             return
         # Exponential average: follows the worker's share of the CPU within a few batches.
-        self.pair_cost_s = 0.7 * self.pair_cost_s + 0.3 * result["seconds"] / len(batch.pairs)
-        for k, (w, truth) in enumerate(zip(batch.pairs, batch.truths)):
-            self.record(w, truth, result, k, len(batch.pairs))
+        self.pair_cost_s = 0.7 * self.pair_cost_s + 0.3 * result.seconds / len(batch.pairs)
+        for w, truth, own, prediction in zip(batch.pairs, batch.truths, batch.egos, result.pairs):
+            self.record(w, truth, own, prediction, result)
 
     def _worker_failed(self, error: Exception, pairs: list[Waiting]) -> None:
         self.worker_alive = False
@@ -411,27 +450,46 @@ class Ego:
         for w in pairs:
             self.skip("inference_error", w.mate, w.step)
 
-    def record(self, w: Waiting, truth: Truth, result: dict[str, Any], k: int, size: int) -> None:
+    def record(
+        self,
+        w: Waiting,
+        truth: Truth,
+        ego_graph: ObservationGraph,
+        prediction: PairResult,
+        result: BatchResult,
+    ) -> None:
         counts = MatchCounts()
-        counts.add(result["matches"][k], truth.matches)
+        counts.add(prediction.matches, truth.matches)
         self.stats.counts.tp += counts.tp
         self.stats.counts.fp += counts.fp
         self.stats.counts.fn += counts.fn
-        overlap = bool(result["overlap"][k])
+        overlap = prediction.overlap
         self.stats.pairs += 1
         self.stats.overlap_correct += overlap == truth.overlap
-        pose = result["pose"][k]
+        pose = prediction.pose
         pe = re = None
         if truth.overlap and overlap and np.isfinite(pose).all():
             pe = float(translation_error(pose, truth.pose))
             re = float(rotation_error_deg(pose, truth.pose))
         assert self.clock is not None
+        age = self.clock.now() - w.step / self.world.config.hz  # when scored
+        tracked = self.tracking.decide(
+            w.mate,
+            w.step,
+            ego_graph,
+            w.packet.graph,
+            w.packet.odometry,
+            prediction,
+            truth.pose,
+        )
+        self.stats.tracker_s = self.tracking.total_s
+        self.stats.tracking_errors = self.tracking.errors
         self.log.event(
             "pair",
             ego=self.config.vehicle,
             mate=w.mate,
             step=w.step,
-            age_s=self.clock.now() - w.step / self.world.config.hz,
+            age_s=age,
             overlap=overlap,
             overlap_true=truth.overlap,
             tp=counts.tp,
@@ -439,9 +497,10 @@ class Ego:
             fn=counts.fn,
             pe_m=pe,
             re_deg=re,
-            pose_source=result["pose_source"][k],
-            batch=size,
-            infer_s=result["seconds"],
+            pose_source=prediction.pose_source,
+            batch=len(result.pairs),
+            infer_s=result.seconds,
+            **tracked,
         )
 
 
@@ -478,7 +537,7 @@ def run_ego(config: EgoConfig, control: Control) -> None:
         watcher = session.liveliness().declare_subscriber(
             alive_all(config.run), ego.on_liveliness, history=True
         )
-        log.event("ego_start", ego=config.vehicle, pid=os.getpid())
+        log.event("ego_start", ego=config.vehicle, pid=os.getpid(), hz=world.config.hz)
         control.report("ready", log.proc)
         clock = wait_for_go(control, parent, log)
         if clock is not None:

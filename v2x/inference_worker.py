@@ -15,6 +15,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -29,6 +30,46 @@ COMPILING = "compiling the geometric matcher (once after an install, about 30 s)
 
 class WorkerError(RuntimeError):
     """The inference worker could not start, or died."""
+
+
+@dataclass
+class PairResult:
+    """What the ego needs of one pair's nope.predict.PairPrediction: its scoring, and the
+    attributes nope.tracking.decisions.TrackedEgo.decide reads (so a PairResult can stand
+    in for the prediction there)."""
+
+    matches: np.ndarray  # [K x 2] int64 (ego node, teammate node)
+    overlap: bool
+    pose: np.ndarray  # [7] the teammate in the ego frame; NaN when none is given
+    pose_source: str  # "geometric", "learned" or "none"
+    geometric_success: bool  # the geometric estimate is a pose
+    num_inliers: int  # matches consistent with the geometric estimate
+    # [N x M] match probabilities over the pair's real nodes, as float16: half the bytes of
+    # float32; only a probability within 2e-5 of the guided-matching threshold (0.05) can
+    # land on its other side
+    match_probs: np.ndarray | None
+
+    @classmethod
+    def of(cls, prediction: Any) -> PairResult:
+        probs = prediction.match_probs
+        return cls(
+            matches=np.asarray(prediction.matches, np.int64).reshape(-1, 2),
+            overlap=bool(prediction.overlap),
+            pose=np.asarray(prediction.pose, np.float64).reshape(7),
+            pose_source=str(prediction.pose_source),
+            geometric_success=bool(prediction.geometric_success),
+            num_inliers=int(prediction.num_inliers),
+            match_probs=None if probs is None else np.asarray(probs, np.float16),
+        )
+
+
+@dataclass
+class BatchResult:
+    """The worker's answer to one batch: a PairResult per pair, in order, or the error."""
+
+    seconds: float  # the batch's inference time at the worker
+    pairs: list[PairResult] = field(default_factory=list)
+    error: str | None = None
 
 
 class InferenceWorker:
@@ -101,7 +142,7 @@ class InferenceWorker:
             raise WorkerError(f"the inference worker is gone: {self.send_error}")
         self.outbox.put((egos, mates))
 
-    def result(self) -> dict[str, Any] | None:
+    def result(self) -> BatchResult | None:
         try:
             return self.results.recv() if self.results.poll() else None
         except EOFError:
@@ -184,15 +225,7 @@ def inference_main(
             break
         started = time.perf_counter()
         try:
-            predictions = predict_batch(*batch)
-            results.send(
-                {
-                    "matches": [p.matches for p in predictions],
-                    "overlap": np.array([p.overlap for p in predictions], bool),
-                    "pose": np.array([p.pose for p in predictions], np.float64).reshape(-1, 7),
-                    "pose_source": [p.pose_source for p in predictions],
-                    "seconds": time.perf_counter() - started,
-                }
-            )
+            pairs = [PairResult.of(p) for p in predict_batch(*batch)]
+            results.send(BatchResult(time.perf_counter() - started, pairs))
         except Exception as error:  # noqa: BLE001 - one bad batch must not end the run
-            results.send({"error": repr(error)})
+            results.send(BatchResult(time.perf_counter() - started, error=repr(error)))

@@ -17,6 +17,7 @@ from typing import Any
 
 from nope.metrics import MatchCounts
 from v2x.emulator.options import EmulateOptions
+from v2x.emulator.track_report import TrackingFold
 from v2x.runtime import RunClock
 
 WINDOW_S = 1.0  # the window of channel.max_window_throughput_bps
@@ -167,6 +168,7 @@ class Report:
         self.processes: dict[str, dict[str, Any]] = {}
         self.children_cpu_s: float | None = None
         self.errors: list[dict[str, Any]] = []
+        self.tracking = TrackingFold()  # the "tracking" section (v2x.emulator.track_report)
 
     def _ego(self, ego: Any) -> dict[str, Any]:
         return self.egos.setdefault(
@@ -176,6 +178,8 @@ class Report:
 
     def add(self, e: dict[str, Any]) -> None:
         kind, t, proc = e.get("event"), e.get("t"), e.get("proc", "")
+        if "ego" in e:
+            self.tracking.add(e)
         if kind == "error":  # from any process, the channel and the router included
             self.errors.append({"proc": proc, "error": e.get("error")})
         elif proc == "channel":
@@ -381,6 +385,7 @@ class Report:
                 "skipped_pairs": dict(self.skipped_pairs),
                 "per_ego": self.egos,
             },
+            "tracking": self.tracking.build(),
             "vehicles": vehicles,
             "membership": {"joined": self.joined, "left": self.left},
             "processes": self.processes,
@@ -399,6 +404,7 @@ def summary_text(r: dict[str, Any]) -> str:
     """The human summary printed at the end of a run."""
 
     c, d, e, lat = r["channel"], r["drops"], r["ego"], r["latency_ms"]
+    k = r["tracking"]
     left = ", ".join(f"{x['vehicle']} at {x['t']:.1f} s" for x in r["membership"]["left"])
     skipped = sum(v["skipped_frames"] for v in r["vehicles"].values())
     unsent = sum(v["encode_errors"] for v in r["vehicles"].values())
@@ -418,6 +424,14 @@ def summary_text(r: dict[str, Any]) -> str:
         f"overlap accuracy {fmt(e['overlap_accuracy'], '.3f')}, F1 {fmt(e['f1'], '.3f')}, "
         f"PE median {fmt(e['pe_median_m'], '.2f')} m, RE median "
         f"{fmt(e['re_median_deg'], '.2f')} deg",
+        f"  tracking  pose availability {fmt(k['pose_availability'], '.3f')} (lowest "
+        f"{fmt(k['pose_availability_min'], '.3f')}, {k['teammates_fixed']} of "
+        f"{k['teammates_overlapped']} overlapping teammates fixed; "
+        f"{fmt(k['pose_availability_after_overlap'], '.3f')} from the first overlap), "
+        f"overlap accuracy {fmt(k['overlap_accuracy'], '.3f')}, NDA {fmt(k['nda'], '.3f')}, "
+        f"false tracks {fmt(k['false_track_rate'], '.3f')}; {k['tracks_started']} tracks "
+        f"started, {sum(k['tracks_dropped'].values())} dropped; tracker "
+        f"{fmt(k['tracker_ms']['mean'], '.1f')} ms per frame",
         f"  vehicles  {len(r['vehicles'])} seen, {skipped} frames skipped (late), {unsent} "
         f"not encodable; left during the run: {left or 'none'}",
     ]
