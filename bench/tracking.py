@@ -39,10 +39,10 @@ import numpy as np
 
 from bench.plots import fmt, print_machine, pyplot, write_json
 
-TARGET_MS = 1.0  # the tracker's update, per teammate per frame (issue 16)
+TARGET_MS = 1.0  # the target for the tracker's update, per teammate per frame
 FIGURE_PX = (1200, 1000)
 DPI = 100
-BARS = {  # issue 16's bars on held-out towns, for the table
+BARS = {  # the targets on held-out towns, for the table
     "overlap_accuracy": ">= 0.95",
     "nda": ">= 0.97",
     "pose_availability": ">= 0.95",
@@ -176,7 +176,7 @@ def plot(result: dict[str, Any], shown: list[dict[str, Any]], path: Path) -> Pat
     )
     table = table_axes.table(
         cellText=cells,
-        colLabels=["", "single frame", "tracked", "bar (issue 16)"],
+        colLabels=["", "single frame", "tracked", "target"],
         colWidths=[0.44, 0.16, 0.24, 0.16],
         bbox=(0.0, 0.0, 1.0, 0.95),
         cellLoc="center",
