@@ -272,6 +272,20 @@ def test_report_tracking_section():
     assert "tracking  pose availability 0.818 (lowest 0.714" in summary_text(r)
 
 
+def test_report_tracking_section_of_pairs_never_tracked():
+    """A couple that never overlaps and is never tracked (an untrained model never fixes):
+    its scored pairs still count."""
+    report = Report(EmulateOptions(vehicles=2, duration_s=1.0), "r")
+    for step in range(3):
+        report.add({"proc": "ego-0", "event": "pair", "t": step / 10, "ego": 0, "mate": 1,
+                    "step": step, "overlap": False, "overlap_true": False, "tp": 0,
+                    "fp": 0, "fn": 0, "pe_m": None, "re_deg": None, "tracked_overlap": step == 2,
+                    "track_outcome": "no_track", "guided": False})  # fmt: skip
+    t = report.build(interrupted=False, seconds=1.0)["tracking"]
+    assert t["pairs"] == 3 and t["overlap_accuracy"] == pytest.approx(2 / 3)
+    assert t["teammates_tracked"] == 0 and t["pose_availability"] is None
+
+
 @pytest.mark.parametrize(
     "flags",
     [

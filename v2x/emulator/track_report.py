@@ -149,8 +149,10 @@ class TrackingFold:
             who = (str(p["ego"]), str(p["mate"]))
             seconds = p["step"] / self.hz.get(who[0], DEFAULT_HZ)
             truth = bool(p["overlap_true"])
-            tracked.append(Frame(index[who], seconds, truth, p["tracked_overlap"], None, None))
-            single.append(Frame(index[who], seconds, truth, bool(p["overlap"]), None, None))
+            # A couple never tracked and never overlapping still has its scored pairs.
+            track = index.setdefault(who, len(index))
+            tracked.append(Frame(track, seconds, truth, p["tracked_overlap"], None, None))
+            single.append(Frame(track, seconds, truth, bool(p["overlap"]), None, None))
         return tracked, single
 
     def build(self) -> dict[str, Any]:
