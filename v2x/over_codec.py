@@ -12,6 +12,7 @@ import numpy as np
 
 import codec
 from nope.dataset import PairRecord, true_correspondences
+from nope.odometry import Odometry
 
 # Training draws budgets log-uniformly from this range (bytes): from a handful of sign-coded
 # nodes to float32 for every node, so the model sees every quantizer and node dropping.
@@ -93,17 +94,32 @@ def received(
 
     Nodes the codec dropped leave the graph with their object ids, and the overlap label
     is recomputed from what actually arrived."""
-    packet = codec.encode(pair.mate, budget=budget, quantizer=quantizer, codebook=book)
+    arrived, _, size = received_packet(pair, budget, quantizer, book)
+    return arrived, size
+
+
+def received_packet(
+    pair: PairRecord,
+    budget: int | None = None,
+    quantizer: str | None = None,
+    book: codec.Codebook | codec.PQCodebook | Sequence | None = None,
+    odometry: Odometry | None = None,
+) -> tuple[PairRecord, codec.Packet, int]:
+    """`received`, with the teammate's odometry in the packet and the decoded packet too."""
+    packet = codec.encode(
+        pair.mate, budget=budget, quantizer=quantizer, codebook=book, odometry=odometry
+    )
     decoded = codec.decode(packet, codebooks=as_registry(book))
     mate_ids = np.asarray(pair.mate_object_ids)[decoded.node_index]
     overlap = bool(len(true_correspondences(pair.ego_object_ids, mate_ids)))
-    return replace(
+    arrived = replace(
         pair,
         mate=decoded.graph,
         mate_object_ids=mate_ids,
         overlap=overlap,
         hard_negative=pair.hard_negative and not overlap,
-    ), len(packet)
+    )
+    return arrived, decoded, len(packet)
 
 
 def training_augment(book: codec.Codebook | None, share: float = 0.5):

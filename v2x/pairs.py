@@ -12,6 +12,7 @@ import multiprocessing
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -206,10 +207,14 @@ def generate(
 def _results(
     config: DatasetConfig, jobs: list[TownJob], workers: int
 ) -> Iterator[tuple[TownJob, dict[str, np.ndarray]]]:
+    yield from in_job_order(_run_job, [(config, job) for job in jobs], workers)
+
+
+def in_job_order(run: Callable[[Any], Any], jobs: list, workers: int) -> Iterator[Any]:
+    """run(job) for every job, in the jobs' order, on up to `workers` processes."""
     if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            yield _run_job((config, job))
+        yield from map(run, jobs)
         return
     with multiprocessing.Pool(min(workers, len(jobs))) as pool:
         # imap keeps the shard order, and at most a few finished towns wait in memory
-        yield from pool.imap(_run_job, [(config, job) for job in jobs])
+        yield from pool.imap(run, jobs)

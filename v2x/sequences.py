@@ -15,8 +15,7 @@ not depend on how many worker processes build the towns.
 from __future__ import annotations
 
 import math
-import multiprocessing
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -24,7 +23,7 @@ import numpy as np
 
 from nope.dataset import SEQUENCE_FORMAT_VERSION, DatasetWriter
 from nope.pose import relative_pose
-from v2x.pairs import ViewSummary, classify, shard_arrays, town_seed
+from v2x.pairs import ViewSummary, classify, in_job_order, shard_arrays, town_seed
 from v2x.world import DatasetConfig, Observation, World
 
 
@@ -196,7 +195,8 @@ def generate_tracks(
         version=SEQUENCE_FORMAT_VERSION,
     )
     try:
-        for job, arrays in _results(config, sequences, jobs, workers):
+        args = [(config, sequences, job) for job in jobs]
+        for job, arrays in in_job_order(_run_job, args, workers):
             writer.add_shard(job.split, arrays, town_seed=job.seed)
             if progress:
                 progress(job.tracks)
@@ -204,14 +204,3 @@ def generate_tracks(
     except BaseException:
         writer.abort()
         raise
-
-
-def _results(
-    config: DatasetConfig, sequences: SequenceConfig, jobs: list[TrackJob], workers: int
-) -> Iterator[tuple[TrackJob, dict[str, np.ndarray]]]:
-    args = [(config, sequences, job) for job in jobs]
-    if workers <= 1 or len(jobs) <= 1:
-        yield from map(_run_job, args)
-        return
-    with multiprocessing.Pool(min(workers, len(jobs))) as pool:
-        yield from pool.imap(_run_job, args)

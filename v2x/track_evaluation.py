@@ -11,17 +11,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-import codec
-from nope.dataset import PairRecord, Track, true_correspondences
+from nope.dataset import PairRecord, Track
 from nope.geometry import rotation_error_deg, translation_error
 from nope.sequence_metrics import Frame, sequence_metrics
 from nope.tracking import TrackerConfig
 from nope.tracking.decisions import FrameDecision, TrackedDecisions, TrackedEgo
+from v2x.over_codec import received_packet
 
 MATE = "teammate"  # the tracker's name for the one teammate of a track
 BATCH = 32  # pairs per network call
@@ -34,20 +34,11 @@ def received_track(
     decoded odometry of each packet, and the packet sizes."""
     pairs, odometry, sizes = [], [], []
     for pair, mate_odometry in zip(track.pairs, track.mate_odometry):
-        packet = codec.encode(pair.mate, budget=budget, codebook=book, odometry=mate_odometry)
-        decoded = codec.decode(packet, codebooks=codec_registry(book))
-        mate_ids = np.asarray(pair.mate_object_ids)[decoded.node_index]
-        overlap = bool(len(true_correspondences(pair.ego_object_ids, mate_ids)))
-        pairs.append(replace(pair, mate=decoded.graph, mate_object_ids=mate_ids, overlap=overlap))
-        odometry.append(decoded.odometry)
-        sizes.append(len(packet))
+        arrived, packet, size = received_packet(pair, budget, book=book, odometry=mate_odometry)
+        pairs.append(arrived)
+        odometry.append(packet.odometry)
+        sizes.append(size)
     return pairs, odometry, sizes
-
-
-def codec_registry(book: Any) -> dict | None:
-    from v2x.over_codec import as_registry
-
-    return as_registry(book)
 
 
 def predict_track(model: Any, pairs: list[PairRecord]) -> list[Any]:
