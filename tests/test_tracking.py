@@ -366,6 +366,20 @@ def test_a_teammate_that_leaves_ends_its_track():
     assert tracker.predict(MATE, 31) is None
 
 
+def test_one_teammates_estimate_leaves_the_others_frame_alone():
+    """estimate(A) reports A alone: B's fix of this frame is still reported by frame()."""
+    drive = make_drive(seed=9, steps=20)
+    tracker, _, _ = run(drive, steps=10)
+    tracker.ego_odometry(drive.ego_odometry[10])
+    for teammate in ("a", MATE):
+        tracker.receive(teammate, 10, drive.mate_odometry[10], drive.fixes[10])
+    a = tracker.estimate("a", 10)
+    assert a.teammate == "a" and a.fix_accepted
+    by_name = {e.teammate: e for e in tracker.frame(10)}
+    assert by_name[MATE].fix_accepted and by_name["a"].fix_accepted is None  # reported once
+    assert tracker.estimate("nobody", 10) is None
+
+
 def test_a_silent_teammate_ends_its_track():
     drive = make_drive(seed=10, steps=60)
     _, estimates, _ = run(drive, packets=lambda s: s < 20)  # it drove out of radio range

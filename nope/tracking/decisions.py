@@ -143,7 +143,7 @@ class TrackedEgo:
                 self.decisions.guided_min_probability,
             )
             overlap = guided
-        estimate = next((e for e in self.tracker.frame(step) if e.teammate == teammate), None)
+        estimate = self.tracker.estimate(teammate, step)
         pose, confident = None, False
         if estimate is not None and (
             estimate.confident or (fix is not None and outcome in ACCEPTED)

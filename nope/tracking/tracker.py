@@ -111,18 +111,25 @@ class Tracker:
             track.left = True
         self._readings.pop(teammate, None)
 
-    def frame(self, step: int) -> list[TrackEstimate]:
-        """Every track at frame `step`, which must have ego odometry."""
+    def estimate(self, teammate: Hashable, step: int) -> TrackEstimate | None:
+        """One teammate's track at frame `step` (which must have ego odometry), after the
+        rules that end it or make it coast; a track that ends is forgotten. None without a
+        track, or when the track has no variable at or before `step`."""
         if not self.ego.has(step):
             raise ValueError(f"no ego odometry of step {step}")
-        estimates = []
-        for teammate, track in list(self._tracks.items()):
-            estimate = track.report(step)
-            if estimate is None:
-                continue
-            estimates.append(estimate)
-            if estimate.state is TrackState.DROPPED:
-                del self._tracks[teammate]
+        track = self._tracks.get(teammate)
+        estimate = None if track is None else track.report(step)
+        if estimate is not None and estimate.state is TrackState.DROPPED:
+            del self._tracks[teammate]
+        return estimate
+
+    def frame(self, step: int) -> list[TrackEstimate]:
+        """Every track at frame `step`, which must have ego odometry; the ego's odometry
+        older than every track's window is then forgotten."""
+        if not self.ego.has(step):
+            raise ValueError(f"no ego odometry of step {step}")
+        found = [self.estimate(teammate, step) for teammate in list(self._tracks)]
+        estimates = [e for e in found if e is not None]
         oldest = [track.graph.steps[0] for track in self._tracks.values()]
         self.ego.forget_before(min([step - self.conf.window_steps, *oldest]))
         return estimates
