@@ -79,12 +79,12 @@ def generated_tracks(scratch: str | Path, quick: bool, seed: int = 5) -> Path:
 
 def series(run: Any) -> dict[str, Any]:
     """One track's per-frame record: truth overlap, both methods' position errors."""
-    from v2x.track_evaluation import errors
+    from nope.sequence_metrics import pose_errors
 
     single, tracked = [], []
     for s in run.steps:
-        single.append(errors(s.single_pose, s.pair.relative_pose)[0])
-        tracked.append(errors(s.decision.pose, s.pair.relative_pose)[0])
+        single.append(pose_errors(s.single_pose, s.pair.relative_pose)[0])
+        tracked.append(pose_errors(s.decision.pose, s.pair.relative_pose)[0])
     return {
         "track": run.index,
         "ego_vehicle": run.track.ego_vehicle,

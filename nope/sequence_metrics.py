@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nope.geometry import rotation_error_deg, translation_error
+
 GOOD_POSE_M = 2.0  # a pose within 2 m and 5 deg counts as available
 GOOD_POSE_DEG = 5.0
 FALSE_TRACK_M = 5.0  # a confident pose farther off than this is a false track
@@ -36,6 +38,13 @@ KEYS = (
     "tracks_with_fix",
     "frames",
 )
+
+
+def pose_errors(pose: np.ndarray | None, truth: np.ndarray) -> tuple[float | None, float | None]:
+    """(position error m, rotation error deg) of a [7] pose; (None, None) without one."""
+    if pose is None or not np.all(np.isfinite(pose)):
+        return None, None
+    return float(translation_error(pose, truth)), float(rotation_error_deg(pose, truth))
 
 
 @dataclass

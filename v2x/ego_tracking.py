@@ -33,11 +33,17 @@ from typing import Any
 
 import numpy as np
 
-from nope.geometry import rotation_error_deg, translation_error
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry, pose_from_se2
+from nope.sequence_metrics import pose_errors
 from nope.tracking import Tracker, TrackerConfig, TrackEstimate, TrackState
-from nope.tracking.decisions import ACCEPTED, FrameDecision, TrackedDecisions, TrackedEgo
+from nope.tracking.decisions import (
+    ACCEPTED,
+    FrameDecision,
+    TrackedDecisions,
+    TrackedEgo,
+    gives_pose,
+)
 from nope.tracking.track import PacketOutcome
 
 POSE_DECIMALS = 4  # 0.1 mm, 1e-4 rad in the log
@@ -64,20 +70,6 @@ class Decided:
     packet_step: int  # capture step of the newest of them
     overlap: bool  # the tracked overlap decision on that newest one
     fix_accepted: bool | None  # a fix fused or starting a track; False: all rejected
-
-
-def posed(state: TrackState, fix_accepted: bool | None) -> bool:
-    """Does the ego give this teammate a pose at this frame? TrackedEgo.decide's rule: a
-    confirmed or coasting track, or a tentative one whose fix was accepted this frame."""
-    confident = state in (TrackState.CONFIRMED, TrackState.COASTING)
-    return confident or (state is TrackState.TENTATIVE and fix_accepted is True)
-
-
-def errors(pose7: np.ndarray | None, truth7: np.ndarray) -> tuple[float | None, float | None]:
-    """(position error m, rotation error deg) of a [7] pose; (None, None) without one."""
-    if pose7 is None or not np.all(np.isfinite(pose7)):
-        return None, None
-    return float(translation_error(pose7, truth7)), float(rotation_error_deg(pose7, truth7))
 
 
 def _rounded(values: np.ndarray, digits: int) -> list[float]:
@@ -212,7 +204,7 @@ class EgoTracking:
             fields["track_outcome"] = "error"
             self._spent(started)
             return fields
-        pe, re = errors(decision.pose, truth_pose)
+        pe, re = pose_errors(decision.pose, truth_pose)
         fields.update(
             tracked_overlap=bool(decision.overlap),
             tracked_pe_m=pe,
@@ -272,7 +264,7 @@ class EgoTracking:
         for estimate in live:
             decided = self.decided.get(estimate.teammate)
             fix_accepted = None if decided is None else decided.fix_accepted
-            pe, re = errors(pose_from_se2(estimate.pose), truth_pose(int(estimate.teammate)))
+            pe, re = pose_errors(pose_from_se2(estimate.pose), truth_pose(int(estimate.teammate)))
             events.append(
                 {
                     "teammate": estimate.teammate,
@@ -280,7 +272,7 @@ class EgoTracking:
                     "covariance": _rounded(estimate.covariance, COVARIANCE_DIGITS),
                     "state": estimate.state.value,
                     "drop_reason": None,
-                    "posed": posed(estimate.state, fix_accepted),
+                    "posed": gives_pose(estimate.state, fix_accepted is True),
                     "overlap": None if decided is None else decided.overlap,
                     "packet_step": None if decided is None else decided.packet_step,
                     "fix_accepted": fix_accepted,

@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 
 from nope.dataset import PairRecord, Track
-from nope.geometry import rotation_error_deg, translation_error
-from nope.sequence_metrics import Frame, sequence_metrics
+from nope.sequence_metrics import Frame, pose_errors, sequence_metrics
 from nope.tracking import TrackerConfig
 from nope.tracking.decisions import FrameDecision, TrackedDecisions, TrackedEgo
 from v2x.over_codec import received_packet
@@ -57,12 +56,6 @@ def predict_track(model: Any, pairs: list[PairRecord]) -> list[Any]:
             )
             out.extend(predict(model, data))
     return out
-
-
-def errors(pose7: np.ndarray | None, truth7: np.ndarray) -> tuple[float | None, float | None]:
-    if pose7 is None or not np.all(np.isfinite(pose7)):
-        return None, None
-    return float(translation_error(pose7, truth7)), float(rotation_error_deg(pose7, truth7))
 
 
 @dataclass(frozen=True)
@@ -132,30 +125,16 @@ def frames_of(index: int, steps: list[TrackStep]) -> tuple[list[Frame], list[Fra
                 s.seconds,
                 s.pair.overlap,
                 s.prediction.overlap,
-                *errors(s.single_pose, truth),
+                *pose_errors(s.single_pose, truth),
             )
         )
-        pe, re = errors(s.decision.pose, truth)
+        pe, re = pose_errors(s.decision.pose, truth)
         tracked.append(
             Frame(
                 index, s.seconds, s.pair.overlap, s.decision.overlap, pe, re, s.decision.confident
             )
         )
     return single, tracked
-
-
-def run_track(
-    index: int,
-    track: Track,
-    pairs: list[PairRecord],
-    mate_odometry: list[Any],
-    predictions: list[Any],
-    tracker_conf: TrackerConfig,
-    decisions: TrackedDecisions,
-) -> tuple[list[Frame], list[Frame]]:
-    """(single-frame, tracked) frames of one track."""
-    steps = decide_track(track, pairs, mate_odometry, predictions, tracker_conf, decisions)
-    return frames_of(index, steps)
 
 
 def evaluate_track(

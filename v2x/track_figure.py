@@ -104,7 +104,8 @@ def scene_of(
 ) -> TrackScene:
     """A TrackScene from a v2x.track_evaluation.TrackRun and the ego's true [L x 7] poses
     in the town (the dataset's view_pose), buildings already in the start frame."""
-    from v2x.track_evaluation import errors, frames_of
+    from nope.sequence_metrics import pose_errors
+    from v2x.track_evaluation import frames_of
 
     start = se2_from_pose(ego_in_town[0])
     ego = np.array([compose(inverse(start), se2_from_pose(p)) for p in ego_in_town])
@@ -117,10 +118,10 @@ def scene_of(
         truth[k] = compose(ego[k], se2_from_pose(s.pair.relative_pose))
         if s.single_pose is not None and np.all(np.isfinite(s.single_pose)):
             single[k] = compose(ego[k], se2_from_pose(s.single_pose))
-            single_pe[k] = errors(s.single_pose, s.pair.relative_pose)[0]
+            single_pe[k] = pose_errors(s.single_pose, s.pair.relative_pose)[0]
         if s.decision.pose is not None:
             tracked[k] = compose(ego[k], se2_from_pose(s.decision.pose))
-            tracked_pe[k] = errors(s.decision.pose, s.pair.relative_pose)[0]
+            tracked_pe[k] = pose_errors(s.decision.pose, s.pair.relative_pose)[0]
             confident[k] = s.decision.confident
             if s.decision.estimate is not None:
                 c, n = np.cos(ego[k, 2]), np.sin(ego[k, 2])

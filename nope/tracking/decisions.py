@@ -61,6 +61,13 @@ class FrameDecision:
     estimate: TrackEstimate | None  # the track after this frame
 
 
+def gives_pose(state: TrackState, fix_accepted: bool) -> bool:
+    """Does the tracked method give a pose at this frame? A confirmed or coasting track
+    does; so does any track whose fix of this frame was accepted (it started or refreshed
+    a tentative one)."""
+    return state in CONFIDENT or fix_accepted
+
+
 def matcher_fix(
     ego: ObservationGraph, mate: ObservationGraph, prediction: Any, noise_conf: dict
 ) -> Fix | None:
@@ -145,9 +152,8 @@ class TrackedEgo:
             overlap = guided
         estimate = self.tracker.estimate(teammate, step)
         pose, confident = None, False
-        if estimate is not None and (
-            estimate.confident or (fix is not None and outcome in ACCEPTED)
-        ):
+        accepted = fix is not None and outcome in ACCEPTED
+        if estimate is not None and gives_pose(estimate.state, accepted):
             pose, confident = pose_from_se2(estimate.pose), estimate.confident
         return FrameDecision(overlap, pose, confident, outcome, guided, estimate)
 
