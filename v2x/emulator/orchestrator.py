@@ -240,6 +240,9 @@ class Orchestrator:
     def shutdown(self) -> None:
         """Vehicles and egos first, then the channel (which may still hold packets), then
         the router everyone talks through."""
+        # A child that exits before this event without being told to (the channel, the
+        # router) or with a non-zero status died: the report lists it as a run error.
+        self.log.event("shutdown")
         self.stop.set()
         _stop([c for c in self.children if c.name not in ("channel", "router")])
         self.channel_stop.set()
@@ -288,8 +291,8 @@ class Orchestrator:
 
 
 def emulate(options: EmulateOptions, printer: Printer = print) -> tuple[dict[str, Any], int]:
-    """Run one emulation; returns (report, exit status: 0, 2 when it could not start, 130
-    when interrupted by Ctrl-C or SIGTERM)."""
+    """Run one emulation; returns (report, exit status: 0, 1 when the report lists run
+    errors, 2 when it could not start, 130 when interrupted by Ctrl-C or SIGTERM)."""
     main_thread = threading.current_thread() is threading.main_thread()
     previous_term = signal.signal(signal.SIGTERM, _raise_interrupted) if main_thread else None
     # A shell starts background jobs with SIGINT ignored, and Python keeps an inherited
@@ -322,6 +325,8 @@ def emulate(options: EmulateOptions, printer: Printer = print) -> tuple[dict[str
             if main_thread:
                 signal.signal(signal.SIGINT, original_int)
                 signal.signal(signal.SIGTERM, previous_term)
+    if status == 0 and result["run"]["errors"]:
+        status = 1
     return result, status
 
 
