@@ -9,8 +9,10 @@ import pytest
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
+from helpers import deterministic
 from hypothesis import given
 from hypothesis import strategies as st
+from test_codec import random_graph
 
 import codec
 from codec.envelope import (
@@ -22,8 +24,6 @@ from codec.envelope import (
     envelope_overhead,
 )
 from codec.principals import vehicle_name
-from tests.helpers import deterministic
-from tests.test_codec import random_graph
 
 NOW = 1_800_000_000 * 10**9  # a fixed Unix time, in ns
 SECOND = 10**9
