@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import struct
 import zlib
 
 import msgpack
 import numpy as np
 import pytest
+from cryptography import x509
+from cryptography.hazmat.primitives import hashes
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.hazmat.primitives.asymmetric.utils import encode_dss_signature
 from helpers import deterministic
 from hypothesis import given
 from hypothesis import strategies as st
@@ -21,8 +26,10 @@ from codec import (
     fit_pca_codebook,
     fit_pq_codebook,
 )
+from codec.envelope import Signer
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry
+from v2x.identity import issue
 
 # --- a decoder written from docs/wire-format.md alone (no codec import) ---------------------
 
@@ -393,3 +400,57 @@ def test_codec_covariance_rule_is_the_page_rule(case) -> None:
         assert not ours["valid"], error
     else:
         assert ours["valid"]
+
+
+# --- the security envelope of section 13, opened from the page alone ------------------------
+
+DOC_ENVELOPE_PREFIX = "<4sBBQ"  # magic, version, signer_kind, generation_time_ns
+
+
+def doc_open_envelope(data: bytes, ca_public_key, known: dict) -> dict:
+    """Section 13's layout and checks 1, 4 (certificate signature, common name) and 6;
+    `known` maps digests to certificates seen before (kind 1)."""
+    magic, version, kind, generation_ns = struct.unpack_from(DOC_ENVELOPE_PREFIX, data)
+    assert (magic, version) == (b"NOPS", 1)
+    at = 14
+    if kind == 2:
+        (length,) = struct.unpack_from("<H", data, at)
+        der = data[at + 2 : at + 2 + length]
+        at += 2 + length
+        certificate = x509.load_der_x509_certificate(der)
+        ca_public_key.verify(
+            certificate.signature,
+            certificate.tbs_certificate_bytes,
+            ec.ECDSA(certificate.signature_hash_algorithm),
+        )
+        known[hashlib.sha256(der).digest()[-8:]] = certificate
+    else:
+        assert kind == 1
+        certificate = known[data[at : at + 8]]
+        at += 8
+    (payload_length,) = struct.unpack_from("<I", data, at)
+    at += 4
+    packet = data[at : at + payload_length]
+    signature = data[at + payload_length :]
+    assert len(signature) == 64
+    r, s = int.from_bytes(signature[:32], "big"), int.from_bytes(signature[32:], "big")
+    certificate.public_key().verify(
+        encode_dss_signature(r, s), data[: at + payload_length], ec.ECDSA(hashes.SHA256())
+    )
+    name = certificate.subject.get_attributes_for_oid(x509.NameOID.COMMON_NAME)[0].value
+    return {"kind": kind, "generation_ns": generation_ns, "signer": name, "packet": packet}
+
+
+def test_independent_reader_opens_signed_packets(tmp_path) -> None:
+    store = issue(tmp_path / "keys", vehicles=[3], egos=[])
+    signer = Signer(store.load_private_key("vehicle-3"), store.certificate_der("vehicle-3"))
+    ca_key = store.ca_certificate().public_key()
+    known: dict = {}
+    t0 = 1_800_000_000 * 10**9
+    for k, dt_s in enumerate([0.0, 0.1, 1.0]):
+        packet = encode(graph_for_test(k), sender_id=3, seq=k, timestamp_ns=k)
+        opened = doc_open_envelope(signer.seal(packet, t0 + round(dt_s * 1e9)), ca_key, known)
+        assert opened["packet"] == packet and opened["signer"] == "vehicle-3"
+        assert opened["kind"] == (1 if k == 1 else 2)  # the certificate again after 1 s
+        assert opened["generation_ns"] == t0 + round(dt_s * 1e9)
+        assert doc_decode(opened["packet"])["sender"] == 3

@@ -18,6 +18,7 @@ every event up to then ("t" is the run time at which the event happened):
     {"event": "dropped", "reason": "loss", "id", "sender", "bytes", "arrival", "departure", "t"}
     {"event": "delivered", "id", "sender", "bytes", "arrival", "departure", "delivered",
      "published", "t"}
+    {"event": "rejected", "sender", "reason", "bytes", "t"}   (only with a verifier)
     {"event": "stats", ...the dict run_channel returns}
 
 Samples that arrive before the run's epoch is known are not part of the run: they are
@@ -37,6 +38,8 @@ from typing import Any
 
 import zenoh
 
+from codec.envelope import Rejected, Verifier
+from v2x.identity import Credentials
 from v2x.runtime import EventLog, RunClock
 from v2x.shaper import Departure, Shaper, ShaperConfig
 from v2x.transport import (
@@ -47,6 +50,7 @@ from v2x.transport import (
     open_session,
     tx_all,
 )
+from v2x.trust import Rejections
 
 POLL_S = 0.05  # longest sleep, so a stop request is noticed within 50 ms
 MAX_BATCH = 256  # arrivals taken in one go before departures are looked at again
@@ -78,6 +82,7 @@ class Channel:
         session: zenoh.Session,
         log: EventLog,
         clock: Callable[[], float] = time.monotonic,
+        verifier: Verifier | None = None,
     ) -> None:
         self.run_id = run_id
         self.config = config
@@ -94,6 +99,10 @@ class Channel:
         self.tx_prefix = tx_all(run_id)[: -len("**")]
         self.rx_prefix = self.tx_prefix[: -len("tx/")] + "rx/"
         self.ignored_samples = 0
+        # Optional: refuse unverifiable packets before they take the radio's time. The air
+        # itself checks nothing, so by default the channel does not either; the egos do.
+        self.verifier = verifier
+        self.rejections = Rejections()
         self.published: dict[str, list[int]] = {}  # sender -> [packets, bytes]
         self.lag_sum = 0.0
         self.lag_max = 0.0
@@ -147,6 +156,8 @@ class Channel:
             return
         sender = arrival.key[len(self.tx_prefix) :]
         now = self._shaper_time(arrival.time)
+        if self.verifier is not None and not self._verified(sample, sender, now):
+            return
         packet_id = self.next_id
         self.next_id += 1
         size = len(sample.payload)
@@ -161,6 +172,24 @@ class Channel:
             self.held[packet_id] = _Held(sender, self.rx_prefix + sender, sample)
         else:
             self._log_queue_drop(admission.reason, packet_id, sender, size, now)
+
+    def _verified(self, sample: zenoh.Sample, sender: str, now: float) -> bool:
+        assert self.log.clock is not None
+        key_sender = int(sender) if sender.isdigit() else -1
+        try:
+            now_ns = self.log.clock.unix_ns(now)
+            self.verifier.open(sample.payload.to_bytes(), now_ns, sender=key_sender)
+            return True
+        except Rejected as rejected:
+            self.rejections.add(rejected.reason, sender)
+            self.log.event(
+                "rejected",
+                sender=sender,
+                reason=rejected.reason,
+                bytes=len(sample.payload),
+                t=self.log.run_time(now),
+            )
+            return False
 
     def _log_queue_drop(
         self, reason: str, packet_id: int, sender: str, size: int, t: float
@@ -259,6 +288,7 @@ class Channel:
             # Still queued in the radio or waiting out their delay when the channel stopped.
             "pending_at_stop": len(self.held),
             "ignored_samples": self.ignored_samples,
+            "rejected": dict(self.rejections.by_reason),
             "publish_lag_mean_s": self.lag_sum / delivered_packets if delivered_packets else 0.0,
             "publish_lag_max_s": self.lag_max,
             "per_sender": per_sender,
@@ -275,6 +305,8 @@ def run_channel(
     mode: str = "client",
     listen: Sequence[str] = (),
     ready: threading.Event | None = None,
+    credentials: Credentials | None = None,
+    verifier: Verifier | None = None,
 ) -> dict[str, Any]:
     """Run the channel of run `run_id` until stop_event is set; return its final stats.
 
@@ -282,16 +314,17 @@ def run_channel(
     event_log: the emulator's `EventLog` of this process (its run clock starts at the
     run's epoch), or a path for a log of a channel run on its own (its run clock starts
     now). `ready` is set, and the liveliness token v2x/<run>/alive/channel declared, once
-    the subscriber is in place.
+    the subscriber is in place. `credentials`: the channel's own, for a secured run's TLS;
+    `verifier`: check every packet's envelope before it is offered to the radio.
     """
     if isinstance(event_log, EventLog):
         log = event_log
     else:
         log = EventLog(event_log, "channel")
         log.clock = RunClock.from_epoch(time.time())
-    session = open_session(mode, listen=listen, connect=connect)
+    session = open_session(mode, listen=listen, connect=connect, credentials=credentials)
     try:
-        channel = Channel(run_id, config, session, log)
+        channel = Channel(run_id, config, session, log, verifier=verifier)
         log.event("start", run=run_id, config=config.to_dict())
         subscriber = session.declare_subscriber(tx_all(run_id), channel.on_sample)
         token = session.liveliness().declare_token(alive_key(run_id, CHANNEL_ID))

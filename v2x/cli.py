@@ -27,6 +27,7 @@ from v2x.commands import (
     cmd_dataset,
     cmd_emulate,
     cmd_evaluate,
+    cmd_keys,
     cmd_router,
     cmd_show,
     cmd_stats,
@@ -35,7 +36,7 @@ from v2x.commands import (
 from v2x.emulator.options import EmulateOptions
 from v2x.outputs import OutputError
 from v2x.shaper import DROP_POLICIES, MODES
-from v2x.transport import DEFAULT_ENDPOINT
+from v2x.transport import DEFAULT_ENDPOINT, DEFAULT_SECURE_ENDPOINT
 
 # the codec's quantizer names, listed here so `v2x --help` needs no codec import
 QUANTIZER_CHOICES = ["float32", "float16", "int8", "int4", "sign", "pca", "pq"]
@@ -235,15 +236,50 @@ def build_parser() -> argparse.ArgumentParser:
         default=defaults.grace_s,
         help="egos listen this long more, s (default %(default)s)",
     )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="no signatures, TLS or access control: anyone on the router can inject, replay "
+        "or forge packets (quick local runs; the report says so)",
+    )
+    p.add_argument(
+        "--keys",
+        metavar="DIR",
+        help="the run's key store from `v2x keys` (multi-host runs; default: one made for "
+        "this run)",
+    )
+    p.add_argument(
+        "--channel-verifies",
+        action="store_true",
+        help="the channel also drops unverifiable packets before they take radio time",
+    )
     p.add_argument("--report", help="write the report here (JSON)")
     p.add_argument("--events", help="write the merged event log here (JSON lines)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(run=cmd_emulate)
 
+    p = sub.add_parser("keys", help="issue a run's certificate authority and certificates")
+    p.add_argument("--out", required=True, metavar="DIR", help="the key store to create")
+    p.add_argument("--vehicles", type=positive_int, required=True, help="vehicles to certify")
+    p.add_argument("--first-vehicle", type=count, default=0, help="id of the first vehicle")
+    p.add_argument("--egos", type=count, default=1, help="ego processes to certify (0..K-1)")
+    p.add_argument(
+        "--host",
+        action="append",
+        metavar="ADDRESS",
+        help="an address clients reach the router at (repeatable; default 127.0.0.1)",
+    )
+    p.set_defaults(run=cmd_keys)
+
     p = sub.add_parser("router", help="run a Zenoh router for multi-host runs")
     p.add_argument(
-        "--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ENDPOINT}"
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"default {DEFAULT_ENDPOINT}, or {DEFAULT_SECURE_ENDPOINT} with --keys",
     )
+    p.add_argument("--keys", metavar="DIR", help="secured: mutual TLS and the run's access control")
+    p.add_argument("--run", dest="run_id", type=run_id, help="the run id (needed with --keys)")
     p.set_defaults(run=cmd_router)
 
     p = sub.add_parser("bench", help="run a benchmark from bench/")

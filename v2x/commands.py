@@ -373,6 +373,16 @@ def cmd_emulate(args: argparse.Namespace) -> int:
                 f"--connect {endpoint}: nothing accepts connections there; start "
                 f"`v2x router --listen {endpoint}` first"
             )
+    if args.insecure and (args.keys or args.channel_verifies):
+        flag = "--keys" if args.keys else "--channel-verifies"
+        raise CommandError(f"--insecure and {flag} contradict each other: pick one")
+    if args.keys:
+        _check_key_store(args.keys, range(args.first_vehicle, last), range(args.egos))
+    elif args.connect and not args.insecure:
+        raise CommandError(
+            "a secured run over --connect needs the run's key store: issue one with "
+            "`v2x keys --out DIR ...`, give every host --keys DIR, or pass --insecure"
+        )
     if args.egos and args.vehicles + args.first_vehicle <= 1 and not args.connect:
         warn("emulate", "a lone ego: with no teammate vehicle there are no pairs to score")
     if args.report:
@@ -403,17 +413,75 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         events_path=args.events,
         grace_s=args.grace,
         progress=not args.quiet,
+        insecure=args.insecure,
+        keys=args.keys,
+        channel_verifies=args.channel_verifies,
     )
     _, status = emulate(options, printer=lambda line: print(line, flush=True))
     return status
 
 
+def _check_key_store(keys: str, vehicles: range, egos: range) -> None:
+    """The key store opens and certifies every vehicle and ego this host starts."""
+    from v2x.identity import KeyStore
+
+    try:
+        store = KeyStore(keys)
+        missing_vehicles = sorted(set(vehicles) - set(store.vehicles()))
+        missing_egos = sorted(set(egos) - set(store.egos()))
+    except ValueError as error:
+        raise CommandError(f"--keys {keys}: {error}") from None
+    if missing_vehicles or missing_egos:
+        raise CommandError(
+            f"--keys {keys} has no certificate for vehicles {missing_vehicles} and egos "
+            f"{missing_egos}; issue the store for the whole team (`v2x keys --vehicles N`)"
+        )
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    from v2x.identity import issue
+
+    check_directory(args.out, f"--out {args.out}")
+    vehicles = range(args.first_vehicle, args.first_vehicle + args.vehicles)
+    hosts = args.host or ["127.0.0.1"]
+    try:
+        store = issue(args.out, vehicles, range(args.egos), hosts=hosts)
+    except ValueError as error:
+        raise CommandError(f"--out {args.out}: {error}") from None
+    print(
+        f"v2x keys: a CA and certificates for the router ({', '.join(hosts)}), the channel, "
+        f"vehicles {vehicles.start}..{vehicles.stop - 1} and egos 0..{args.egos - 1} in "
+        f"{store.directory}"
+    )
+    print("  give every host the whole directory but ca-key.pem, which only issues more")
+    return 0
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     import zenoh
 
-    from v2x.transport import DEFAULT_ENDPOINT, run_router, zenoh_error_text
+    from v2x.transport import (
+        DEFAULT_ENDPOINT,
+        DEFAULT_SECURE_ENDPOINT,
+        access_control,
+        run_router,
+        zenoh_error_text,
+    )
 
-    listen = args.listen or [DEFAULT_ENDPOINT]
+    credentials = acl = None
+    if args.keys:
+        from codec.principals import ROUTER
+        from v2x.identity import KeyStore
+
+        if not args.run_id:
+            raise CommandError("--keys needs --run ID: the access control names the run's keys")
+        try:
+            store = KeyStore(args.keys)
+            credentials = store.credentials(ROUTER)
+            acl = access_control(args.run_id, store.vehicles(), store.egos())
+        except ValueError as error:
+            raise CommandError(f"--keys {args.keys}: {error}") from None
+    listen = args.listen or [DEFAULT_SECURE_ENDPOINT if args.keys else DEFAULT_ENDPOINT]
     stop = threading.Event()
     # Ctrl-C, or SIGTERM from a service manager: both close the session cleanly.
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -423,7 +491,9 @@ def cmd_router(args: argparse.Namespace) -> int:
         print(f"v2x router: listening on {', '.join(listen)}; Ctrl-C to stop", flush=True)
 
     try:
-        run_router(listen, stop, on_listening=listening)
+        run_router(
+            listen, stop, on_listening=listening, credentials=credentials, access_control=acl
+        )
     except zenoh.ZError as error:  # a malformed endpoint, an address in use or not ours
         message = f"cannot listen on {', '.join(listen)}: {zenoh_error_text(error)}"
         raise CommandError(message) from None

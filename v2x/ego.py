@@ -55,11 +55,14 @@ import numpy as np
 import zenoh
 
 from codec import DecodeError, Packet, decode
+from codec.envelope import Rejected
+from codec.principals import ego_name
 from nope.geometry import rotation_error_deg, translation_error
 from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
 from v2x.ego_tracking import EgoTracking
+from v2x.identity import KeyStore
 from v2x.inference_worker import BatchResult, InferenceWorker, PairResult, WorkerError
 from v2x.runtime import (
     Control,
@@ -73,6 +76,7 @@ from v2x.runtime import (
     wait_for_go,
 )
 from v2x.transport import alive_all, open_session, rx_all, vehicle_of
+from v2x.trust import Rejections, verifier_for
 from v2x.world import Observation, World, WorldConfig
 
 WORKER_START_TIMEOUT_S = 120.0  # loading torch and the model, on a busy machine
@@ -92,6 +96,7 @@ class EgoConfig:
     # overrides of the model's geometric-matcher settings, e.g. {"alternatives": 1}
     geomatch: dict[str, Any] = field(default_factory=dict)
     log_path: str | None = None
+    keys: str | None = None  # the run's key store (v2x.identity); None: an insecure run
     history_steps: int = 50  # own observations kept: 5 s at 10 Hz, far beyond any latency
     max_batch: int = 16
     batch_s: float = 0.2  # aim of a batch's inference time
@@ -182,6 +187,8 @@ class EgoStats:
     counts: MatchCounts = field(default_factory=MatchCounts)
     tracker_s: float = 0.0  # the tracker's time in the ego process
     tracking_errors: int = 0
+    verified: int = 0  # samples whose envelope passed every check (secured runs)
+    rejections: Rejections = field(default_factory=Rejections)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -197,6 +204,9 @@ class EgoStats:
             "f1": self.counts.f1,
             "tracker_s": self.tracker_s,
             "tracking_errors": self.tracking_errors,
+            "verified": self.verified,
+            "rejected": dict(self.rejections.by_reason),
+            "unknown_signers": dict(self.rejections.unknown_signers),
         }
 
 
@@ -214,6 +224,8 @@ class Ego:
         self.inbox: queue.SimpleQueue[Arrival] = queue.SimpleQueue()
         self.membership: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
         self.tracking = EgoTracking(log.event, config.vehicle)
+        # A secured run trusts only packets signed by the run's vehicles.
+        self.verifier = verifier_for(config.keys) if config.keys is not None else None
         self.history: OrderedDict[int, tuple[Observation, World]] = OrderedDict()
         self.waiting: dict[int, Waiting] = {}  # teammate -> its newest unscored packet
         self.out: Batch | None = None  # the batch at the worker
@@ -334,8 +346,26 @@ class Ego:
         size = len(arrival.payload)
         self.stats.received += 1
         self.stats.received_bytes += size
+        payload = arrival.payload
+        if self.verifier is not None:
+            try:
+                key_sender = int(arrival.sender) if is_vehicle_id(arrival.sender) else -1
+                now_ns = self.clock.unix_ns(arrival.monotonic)
+                payload = self.verifier.open(payload, now_ns, sender=key_sender).packet
+            except Rejected as rejected:  # never scored, never fatal: counted by reason
+                self.stats.rejections.add(rejected.reason, arrival.sender)
+                self.log.event(
+                    "rejected",
+                    t_arrival=t,
+                    ego=self.config.vehicle,
+                    sender=arrival.sender,
+                    reason=rejected.reason,
+                    bytes=size,
+                )
+                return
+            self.stats.verified += 1
         try:
-            packet = decode(arrival.payload)
+            packet = decode(payload)
         except DecodeError as error:  # garbage on the air: count it, never stop for it
             self.stats.decode_errors += 1
             self.log.event(
@@ -520,7 +550,10 @@ def run_ego(config: EgoConfig, control: Control) -> None:
         worker.wait_ready(
             WORKER_START_TIMEOUT_S, on_status=lambda text: control.report("status", log.proc, text)
         )
-        session = open_session("client", connect=config.connect)
+        credentials = None
+        if config.keys is not None:
+            credentials = KeyStore(config.keys).credentials(ego_name(config.vehicle))
+        session = open_session("client", connect=config.connect, credentials=credentials)
     except Exception as error:  # noqa: BLE001 - reported to the orchestrator, then exit
         message = f"{type(error).__name__}: {error}"
         if isinstance(error, WorkerError):

@@ -61,6 +61,12 @@ class RunClock:
     def now(self) -> float:
         return time.monotonic() - self.epoch_monotonic
 
+    def unix_ns(self, monotonic: float | None = None) -> int:
+        """Wall-clock time in Unix ns of a time.monotonic() reading (now by default), on
+        this clock: what a security envelope's generation time and freshness use."""
+        t = time.monotonic() if monotonic is None else monotonic
+        return round((self.epoch_wall + t - self.epoch_monotonic) * 1e9)
+
     def sleep_until(self, t: float, stop: SharedFlag | None = None) -> bool:
         """Sleep until run time t; returns False early when `stop` is set."""
         while True:

@@ -17,12 +17,16 @@ import math
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import zenoh
 
 import codec
+from codec.envelope import Signer
+from codec.principals import vehicle_name
+from v2x.identity import KeyStore
 from v2x.runtime import (
     Control,
     EventLog,
@@ -42,6 +46,7 @@ from v2x.transport import (
     tx_key,
     vehicle_of,
 )
+from v2x.trust import signer_for
 from v2x.world import World, WorldConfig
 
 
@@ -57,6 +62,7 @@ class VehicleConfig:
     mode: str  # "shared" or "per-sender": who shares the radio, for the auto budget
     budget: int | None  # bytes per packet; None = auto from the rate and the live vehicles
     log_path: str | None = None
+    keys: str | None = None  # the run's key store (v2x.identity); None: an insecure run
 
 
 @dataclass
@@ -71,10 +77,11 @@ class VehicleStats:
 class Membership:
     """The vehicle ids whose liveliness tokens are up, fed by a liveliness subscriber."""
 
-    def __init__(self, own: str):
+    def __init__(self, own: str, on_join: Callable[[], None] | None = None):
         self.own = own
         self.alive: set[str] = {own}  # a vehicle counts itself even before its token echoes
         self.lock = threading.Lock()
+        self.on_join = on_join  # a teammate appeared (it needs our certificate)
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         name = vehicle_of(str(sample.key_expr))
@@ -82,9 +89,13 @@ class Membership:
             return
         with self.lock:
             if sample.kind == zenoh.SampleKind.PUT:
+                joined = name not in self.alive
                 self.alive.add(name)
             else:
+                joined = False
                 self.alive.discard(name)
+        if joined and self.on_join is not None:
+            self.on_join()
 
     def count(self) -> int:
         with self.lock:
@@ -111,7 +122,11 @@ def run_vehicle(config: VehicleConfig, control: Control) -> None:
         world = World(config.world, config.seed)
         if not 0 <= config.vehicle < world.num_connected:
             raise ValueError(f"vehicle {config.vehicle} is not one of {world.num_connected}")
-        session = open_session("client", connect=config.connect)
+        signer = credentials = None
+        if config.keys is not None:  # a secured run: TLS to the router, signed packets
+            signer = signer_for(config.keys, config.vehicle)
+            credentials = KeyStore(config.keys).credentials(vehicle_name(config.vehicle))
+        session = open_session("client", connect=config.connect, credentials=credentials)
     except Exception as error:  # noqa: BLE001 - reported to the orchestrator, then exit
         message = f"{type(error).__name__}: {error}"
         log.event("error", vehicle=config.vehicle, error=message)
@@ -120,7 +135,7 @@ def run_vehicle(config: VehicleConfig, control: Control) -> None:
         return
     stats = VehicleStats()
     try:
-        membership = Membership(name)
+        membership = Membership(name, signer.send_certificate if signer else None)
         watcher = session.liveliness().declare_subscriber(
             alive_all(config.run), membership.on_sample, history=True
         )
@@ -134,7 +149,9 @@ def run_vehicle(config: VehicleConfig, control: Control) -> None:
         clock = wait_for_go(control, parent, log)
         if clock is not None:
             log.event("running", vehicle=config.vehicle, cpu_s=time.process_time())
-            _send_loop(config, control, parent, clock, world, publisher, membership, log, stats)
+            _send_loop(
+                config, control, parent, clock, world, publisher, membership, signer, log, stats
+            )
             # Stay until the run ends, so that a token going away before then always means a
             # vehicle that left the run (it was killed or stopped).
             while clock.now() < config.duration_s and not control.stop.wait(0.05):
@@ -167,6 +184,7 @@ def _send_loop(
     world: World,
     publisher: zenoh.Publisher,
     membership: Membership,
+    signer: Signer | None,
     log: EventLog,
     stats: VehicleStats,
 ) -> None:
@@ -199,14 +217,19 @@ def _send_loop(
         try:
             if budget is None:
                 raise ValueError("the rate cannot carry a single packet per vehicle")
+            generated_ns = clock.unix_ns()
+            # The envelope's bytes count in the budget: the graph gets what is left.
+            envelope = signer.overhead(generated_ns) if signer is not None else 0
             data = codec.encode(
                 observation.graph,
-                budget=budget,
+                budget=budget - envelope,
                 sender_id=config.vehicle,
                 seq=seq % 2**32,
                 timestamp_ns=capture_ns(step, hz),
                 odometry=world.odometry(config.vehicle),  # the ego tracks teammates with it
             )
+            if signer is not None:
+                data = signer.seal(data, generated_ns)
         except ValueError as error:  # budget below the smallest packet: nothing to send
             stats.encode_errors += 1
             log.event("encode_error", vehicle=config.vehicle, step=step, error=str(error))

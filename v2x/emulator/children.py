@@ -11,7 +11,24 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
+from codec.principals import CHANNEL, ROUTER
 from v2x.runtime import Control, EventLog, SharedFlag, child_setup, parent_alive
+
+
+@dataclass(frozen=True)
+class Secured:
+    """What a secured run's router and channel need to know of its security."""
+
+    run: str
+    keys: str  # the key store's directory
+    vehicles: tuple[int, ...]  # the vehicles and egos the key store certifies
+    egos: tuple[int, ...]
+    channel_verifies: bool = False
+
+    def credentials(self, name: str) -> Any:
+        from v2x.identity import KeyStore
+
+        return KeyStore(self.keys).credentials(name)
 
 
 @dataclass
@@ -22,14 +39,20 @@ class Child:
     exit_logged: bool = False
 
 
-def router_main(listen: list[str], stop: SharedFlag, log_path: str) -> None:
-    """The embedded router process."""
-    from v2x.transport import run_router
+def router_main(
+    listen: list[str], stop: SharedFlag, log_path: str, secured: Secured | None = None
+) -> None:
+    """The embedded router process; with `secured`, TLS and the run's access control."""
+    from v2x.transport import access_control, run_router
 
     parent = child_setup()
     log = EventLog(log_path, "router")
     try:
-        run_router(listen, watchdog(stop, parent))
+        credentials = acl = None
+        if secured is not None:
+            credentials = secured.credentials(ROUTER)
+            acl = access_control(secured.run, secured.vehicles, secured.egos)
+        run_router(listen, watchdog(stop, parent), credentials=credentials, access_control=acl)
     except Exception as error:  # noqa: BLE001 - logged for the report, then exit
         log.event("error", error=f"{type(error).__name__}: {error}")
     finally:
@@ -37,10 +60,16 @@ def router_main(listen: list[str], stop: SharedFlag, log_path: str) -> None:
 
 
 def channel_main(
-    run: str, config: Any, connect: list[str], log_path: str, control: Control
+    run: str,
+    config: Any,
+    connect: list[str],
+    log_path: str,
+    secured: Secured | None,
+    control: Control,
 ) -> None:
     """The channel process: v2x.channel.run_channel, its log in the run's time."""
     from v2x.channel import run_channel
+    from v2x.trust import verifier_for
 
     parent = child_setup()
     log = EventLog(log_path, "channel", epoch=control.epoch)
@@ -50,8 +79,19 @@ def channel_main(
             control.report("ready", "channel")
 
     try:
+        credentials = verifier = None
+        if secured is not None:
+            credentials = secured.credentials(CHANNEL)
+            verifier = verifier_for(secured.keys) if secured.channel_verifies else None
         run_channel(
-            run, config, connect, watchdog(control.stop, parent), event_log=log, ready=Ready()
+            run,
+            config,
+            connect,
+            watchdog(control.stop, parent),
+            event_log=log,
+            ready=Ready(),
+            credentials=credentials,
+            verifier=verifier,
         )
     except Exception as error:  # noqa: BLE001 - reported to the orchestrator, then exit
         message = f"{type(error).__name__}: {error}"

@@ -34,6 +34,11 @@ class EmulateOptions:
     world_config: str | None = None  # JSON file as for `v2x dataset --config`
     report_path: str | None = None
     events_path: str | None = None
+    # Security. A secured run (the default) signs every packet, verifies it at the egos,
+    # and runs Zenoh with mutual TLS and access control; insecure runs none of it.
+    insecure: bool = False
+    keys: str | None = None  # a key store from `v2x keys`; None: issue one for this run
+    channel_verifies: bool = False  # the channel also drops unverifiable packets
     grace_s: float = 1.0  # egos keep listening this long after the last capture
     startup_timeout_s: float = 120.0
     progress: bool = True

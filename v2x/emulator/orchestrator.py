@@ -33,7 +33,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from v2x.emulator.children import Child, channel_main, router_main
+from v2x.emulator.children import Child, Secured, channel_main, router_main
 from v2x.emulator.options import EmulateOptions
 from v2x.emulator.report import LogReader, Report, merge_logs, parts_dir_for, summary_text
 from v2x.outputs import write_text
@@ -87,6 +87,8 @@ class Orchestrator:
         self.children: list[Child] = []
         self.connect = list(options.connect)
         self.clock = RunClock.from_epoch(time.time())  # the real epoch is fixed in run()
+        self.secured: Secured | None = None  # None: an insecure run
+        self.scratch_keys: str | None = None  # a key store issued for this run only
         self.started = False  # step 0 happened
         self.interrupted = False
         self.times = os.times()
@@ -116,10 +118,17 @@ class Orchestrator:
 
         o = self.options
         self.log.event("run", run=self.run_id, options=vars(o), pid=os.getpid())
+        if not o.insecure:
+            self.secured = self._secure()
+        keys = self.secured.keys if self.secured else None
         if not self.connect:
             endpoint = free_endpoint()
+            if self.secured:  # mutual TLS on the same free port
+                endpoint = "tls/" + endpoint.removeprefix("tcp/")
             router_log = str(self.parts / "router.jsonl")
-            self.spawn("router", router_main, [endpoint], self.router_stop, router_log)
+            self.spawn(
+                "router", router_main, [endpoint], self.router_stop, router_log, self.secured
+            )
             if not accepts_connections(endpoint, 10.0):
                 return f"the embedded router did not open {endpoint}"
             self.connect = [endpoint]
@@ -127,7 +136,7 @@ class Orchestrator:
         expected = set()
         if o.channel:
             log_path = str(self.parts / "channel.jsonl")
-            args = (self.run_id, o.shaper_config(), self.connect, log_path)
+            args = (self.run_id, o.shaper_config(), self.connect, log_path, self.secured)
             self.spawn_with_control("channel", channel_main, self.channel_stop, *args)
             expected.add("channel")
         for k in range(o.egos):
@@ -142,6 +151,7 @@ class Orchestrator:
                 checkpoint=o.checkpoint,
                 geomatch={} if o.alternatives is None else {"alternatives": o.alternatives},
                 log_path=str(self.parts / f"ego-{k}.jsonl"),
+                keys=keys,
             )
             self.spawn_with_control(f"ego-{k}", run_ego, self.stop, ego)
             expected.add(f"ego-{k}")
@@ -157,10 +167,27 @@ class Orchestrator:
                 mode=o.mode,
                 budget=o.budget,
                 log_path=str(self.parts / f"vehicle-{vid}.jsonl"),
+                keys=keys,
             )
             self.spawn_with_control(f"vehicle-{vid}", run_vehicle, self.stop, vehicle)
             expected.add(f"vehicle-{vid}")
         return self._wait_ready(expected)
+
+    def _secure(self) -> Secured:
+        """The run's identities: the key store given, or one issued now for this run's
+        vehicles and egos (and removed with the run)."""
+        from v2x.identity import KeyStore, issue
+
+        o = self.options
+        keys = o.keys
+        if keys is None:
+            self.scratch_keys = keys = tempfile.mkdtemp(prefix="v2x-keys-")
+            vehicles = range(o.first_vehicle, o.first_vehicle + o.vehicles)
+            issue(keys, vehicles, range(o.egos), overwrite=True)
+        store = KeyStore(keys)
+        vehicles, egos = tuple(store.vehicles()), tuple(store.egos())
+        self.log.event("security", keys=keys, vehicles=list(vehicles), egos=list(egos))
+        return Secured(self.run_id, keys, vehicles, egos, o.channel_verifies)
 
     def _wait_ready(self, expected: set[str]) -> str | None:
         """Wait for every child's ("ready", name); an error message if one fails or is late.
@@ -285,6 +312,8 @@ class Orchestrator:
                 )
         else:
             shutil.rmtree(self.parts, ignore_errors=True)
+        if self.scratch_keys is not None:
+            shutil.rmtree(self.scratch_keys, ignore_errors=True)
         if self.started:
             self.printer(summary_text(result))
         return result
