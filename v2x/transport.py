@@ -12,6 +12,11 @@ Key expressions, for a run id `run` and a vehicle id `vehicle`:
                                <vehicle> that made it through the radio model
     v2x/<run>/alive/<vehicle>  a liveliness token held while the process runs
                                (the channel holds v2x/<run>/alive/channel)
+
+A secured run (credentials from v2x.identity) uses Zenoh's own TLS with mutual
+authentication on every link, so every process proves which certificate it holds, and the
+router enforces access_control(): who may publish, subscribe and declare liveliness where,
+by the common name of the certificate.
 """
 
 from __future__ import annotations
@@ -20,15 +25,21 @@ import json
 import re
 import socket
 import time
-from collections.abc import Callable, Sequence
-from typing import Protocol
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
 
 import zenoh
 
+if TYPE_CHECKING:
+    from v2x.identity import Credentials
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_SECURE_ENDPOINT = "tls/127.0.0.1:7447"  # a secured router (`v2x router --keys`)
 MODES = ("peer", "client", "router")
 CHANNEL_ID = "channel"  # liveliness name of the channel process
 _FORBIDDEN = set("/*$?#")  # characters that would change a key expression's meaning
+SECURE_PROTOCOLS = ("tls", "quic")  # the links that carry Zenoh's TLS
 
 
 class StopEvent(Protocol):
@@ -40,9 +51,17 @@ class StopEvent(Protocol):
 
 
 def session_config(
-    mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = ()
+    mode: str = "client",
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    credentials: Credentials | None = None,
+    access_control: dict[str, Any] | None = None,
 ) -> zenoh.Config:
-    """A Zenoh config that uses exactly the endpoints given and nothing else."""
+    """A Zenoh config that uses exactly the endpoints given and nothing else.
+
+    With credentials, every link is mutual TLS under the run's CA, so every endpoint must
+    be tls/ or quic/. access_control (from access_control(), for the router) needs them:
+    its rules name certificates."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if mode == "router" and not listen:
@@ -64,13 +83,45 @@ def session_config(
             "connect/retry",
             json.dumps({"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}),
         )
+    if credentials is not None:
+        _secure(config, credentials, [*listen, *connect])
+    if access_control is not None:
+        if credentials is None:
+            raise ValueError("access control matches certificate names: it needs credentials")
+        config.insert_json5("access_control", json.dumps(access_control))
     return config
 
 
+def _secure(config: zenoh.Config, credentials: Credentials, endpoints: Sequence[str]) -> None:
+    """Mutual TLS under the run's CA, on every link the session opens or accepts."""
+    for endpoint in endpoints:
+        if endpoint.partition("/")[0] not in SECURE_PROTOCOLS:
+            raise ValueError(f"a secured session needs tls/ or quic/ endpoints, got {endpoint!r}")
+    # Zenoh refuses any other link protocol, so nothing reaches this session in clear.
+    config.insert_json5("transport/link/protocols", json.dumps(list(SECURE_PROTOCOLS)))
+    own_key, own_certificate = str(credentials.private_key), str(credentials.certificate)
+    tls = {
+        "root_ca_certificate": str(credentials.ca),  # trust the run's CA and nothing else
+        "listen_private_key": own_key,
+        "listen_certificate": own_certificate,
+        "connect_private_key": own_key,
+        "connect_certificate": own_certificate,
+        "enable_mtls": True,  # a listener asks for the client's certificate too
+        # A client checks that the router's certificate names the host it connects to
+        # (v2x.identity issues it for the run's hosts).
+        "verify_name_on_connect": True,
+    }
+    config.insert_json5("transport/link/tls", json.dumps(tls))
+
+
 def open_session(
-    mode: str = "client", listen: Sequence[str] = (), connect: Sequence[str] = ()
+    mode: str = "client",
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    credentials: Credentials | None = None,
+    access_control: dict[str, Any] | None = None,
 ) -> zenoh.Session:
-    return zenoh.open(session_config(mode, listen, connect))
+    return zenoh.open(session_config(mode, listen, connect, credentials, access_control))
 
 
 def _check_chunk(name: str, value: str) -> str:
@@ -109,6 +160,80 @@ def vehicle_of(key: str) -> str:
     return parts[3] if len(parts) == 4 else ""
 
 
+@dataclass(frozen=True)
+class Grant:
+    """One allow rule of the router's access control, for one principal."""
+
+    flow: str  # "ingress": from the principal to the router; "egress": to the principal
+    messages: tuple[str, ...]  # Zenoh's ACL message types
+    key_expr: str  # allows the messages whose key expressions this one includes
+
+
+def access_control(run: str, vehicles: Iterable[int], egos: Iterable[int]) -> dict[str, Any]:
+    """The router's `access_control` config for run `run`: everything is denied, both ways,
+    but what each process of the run needs, told apart by its certificate's common name.
+
+    Two kinds of egress grant let the router pass on what a process is allowed to get:
+    the puts it subscribed to and the liveliness tokens it watches, and the subscribers of
+    what it publishes (declare_subscriber). A client session only sends a put when it
+    knows of a matching subscriber, and the router passes on the subscriber's own key
+    expression: the channel's tx/**, the egos' rx/**. A grant covers only the key
+    expressions it includes, so a vehicle must be told of v2x/<run>/tx/** (that somebody
+    listens, never what the others send) for its packets to leave at all.
+    """
+    # Imported here: the codec package pulls in numpy and the codec, 0.7 s that the
+    # router's and the channel's processes would otherwise spend on importing this module.
+    from codec.principals import CHANNEL, ego_name, vehicle_name
+
+    watch_liveliness = [  # count live teammates (vehicles), see who is there (egos)
+        Grant("ingress", ("declare_liveliness_subscriber", "liveliness_query"), alive_all(run)),
+        Grant("egress", ("liveliness_token",), alive_all(run)),
+    ]
+    principals: dict[str, list[Grant]] = {}
+    for vehicle in vehicles:
+        principals[vehicle_name(vehicle)] = [
+            Grant("ingress", ("put",), tx_key(run, str(vehicle))),
+            Grant("egress", ("declare_subscriber",), tx_all(run)),
+            Grant("ingress", ("liveliness_token",), alive_key(run, str(vehicle))),
+            *watch_liveliness,
+        ]
+    principals[CHANNEL] = [
+        Grant("ingress", ("declare_subscriber",), tx_all(run)),
+        Grant("egress", ("put",), tx_all(run)),
+        Grant("ingress", ("put",), rx_all(run)),
+        Grant("egress", ("declare_subscriber",), rx_all(run)),
+        Grant("ingress", ("liveliness_token",), alive_key(run, CHANNEL_ID)),
+    ]
+    for ego in egos:
+        principals[ego_name(ego)] = [
+            Grant("ingress", ("declare_subscriber",), rx_all(run)),
+            Grant("egress", ("put",), rx_all(run)),
+            *watch_liveliness,
+        ]
+    rules, subjects, policies = [], [], []
+    for name, grants in principals.items():
+        ids = [f"{name}-{i}" for i in range(len(grants))]
+        rules += [
+            {
+                "id": rule_id,
+                "permission": "allow",
+                "flows": [grant.flow],
+                "messages": list(grant.messages),
+                "key_exprs": [grant.key_expr],
+            }
+            for rule_id, grant in zip(ids, grants)
+        ]
+        subjects.append({"id": name, "cert_common_names": [name]})
+        policies.append({"rules": ids, "subjects": [name]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
 def declare_data_publisher(
     session: zenoh.Session, key: str, priority: zenoh.Priority = zenoh.Priority.DATA
 ) -> zenoh.Publisher:
@@ -133,11 +258,15 @@ def run_router(
     stop_event: StopEvent,
     poll_s: float = 0.1,
     on_listening: Callable[[], None] | None = None,
+    credentials: Credentials | None = None,
+    access_control: dict[str, Any] | None = None,
 ) -> None:
     """Serve as the run's Zenoh router until stop_event is set (`v2x router`).
 
     on_listening is called once every endpoint is open; a zenoh.ZError comes before it."""
-    session = open_session("router", listen=listen)
+    session = open_session(
+        "router", listen=listen, credentials=credentials, access_control=access_control
+    )
     if on_listening is not None:
         on_listening()
     try:
@@ -158,11 +287,13 @@ def zenoh_error_text(error: BaseException) -> str:
 
 
 def accepts_connections(endpoint: str, timeout: float) -> bool:
-    """True once something accepts TCP connections at a tcp/<host>:<port> endpoint, within
-    `timeout` seconds. Other protocols are taken on trust: only Zenoh itself can check them."""
-    if not endpoint.startswith("tcp/"):
+    """True once something accepts TCP connections at a tcp/ or tls/<host>:<port> endpoint
+    (TLS runs over TCP), within `timeout` seconds. Other protocols are taken on trust: only
+    Zenoh itself can check them."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol not in ("tcp", "tls"):
         return True
-    host, _, port = endpoint[len("tcp/") :].split("?")[0].rpartition(":")
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
     deadline = time.monotonic() + timeout
     while True:
         try:
@@ -176,8 +307,12 @@ def accepts_connections(endpoint: str, timeout: float) -> bool:
             time.sleep(0.05)
 
 
-def free_endpoint(host: str = "127.0.0.1") -> str:
-    """A tcp endpoint on a port that was free a moment ago (for tests and benchmarks)."""
-    with socket.socket() as probe:
+def free_endpoint(host: str = "127.0.0.1", protocol: str = "tcp") -> str:
+    """A tcp, tls or quic endpoint on a port that was free a moment ago (for tests and
+    benchmarks). QUIC runs over UDP, so its port is a free UDP port."""
+    if protocol not in ("tcp", "tls", "quic"):
+        raise ValueError(f"protocol must be tcp, tls or quic, got {protocol!r}")
+    kind = socket.SOCK_DGRAM if protocol == "quic" else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, kind) as probe:
         probe.bind((host, 0))
-        return f"tcp/{host}:{probe.getsockname()[1]}"
+        return f"{protocol}/{host}:{probe.getsockname()[1]}"
