@@ -168,7 +168,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("emulate", help="run vehicles, the channel and egos as processes over Zenoh")
     defaults = EmulateOptions()
     p.add_argument(
-        "--vehicles", type=positive_int, default=defaults.vehicles, help="vehicle processes"
+        "--vehicles",
+        type=count,
+        default=defaults.vehicles,
+        help="vehicle processes (0: a host with only egos or the channel)",
     )
     p.add_argument(
         "--first-vehicle",

@@ -34,6 +34,8 @@ BENCHMARKS = {
     "tau": "bench.tau_figure",
     "channel": "bench.channel_bench",
     "tracking": "bench.tracking",
+    "security": "bench.security",
+    "multihost": "bench.multihost",
 }
 
 
@@ -353,6 +355,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     from v2x.world import DatasetConfig, WorldConfig
 
     world = DatasetConfig.load(args.config).world if args.config else WorldConfig()
+    if not (args.vehicles or args.egos or not args.no_channel):
+        raise CommandError("nothing to run on this host: no vehicles, no egos and --no-channel")
     last = args.first_vehicle + args.vehicles
     if last > world.connected_vehicles or args.egos > world.connected_vehicles:
         raise CommandError(
