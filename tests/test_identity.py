@@ -99,7 +99,10 @@ def test_a_corrupt_file_is_one_line_naming_it(store):
     key.write_bytes(b"\x00garbage")
     with pytest.raises(ValueError) as error:
         store.load_private_key(CHANNEL)
-    assert str(key) in str(error.value) and "\n" not in str(error.value)
+    assert str(error.value) == f"{key} is not an unencrypted PEM private key"
+    # credentials() reads both files, so Zenoh is never handed a corrupt one.
+    with pytest.raises(ValueError, match="is not a PEM certificate"):
+        store.credentials(vehicle_name(0))
 
 
 def test_an_existing_store_is_replaced_only_when_asked(store):

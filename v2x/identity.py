@@ -13,7 +13,7 @@ A secured run trusts one CA of its own, made here and kept in one directory:
 Zenoh's mutual TLS authenticates every link with these certificates and its access control
 matches their common names (v2x.transport); a vehicle also signs its packets with its key
 and sends its certificate inside them (codec.envelope), so a leaf certificate carries only
-what rustls needs to accept it (about 300 bytes in DER). Keys are PKCS8 PEM, unencrypted,
+what rustls needs to accept it (362 bytes in DER). Keys are PKCS8 PEM, unencrypted,
 readable by their owner only. Every key, certificate and signature is made by the
 `cryptography` package.
 """
@@ -67,14 +67,6 @@ def _ego_of_name(name: str) -> int | None:
         return int(number) if ego_name(int(number)) == name else None  # no "ego-01"
     except ValueError:  # beyond 2^32
         return None
-
-
-def _is_principal(name: str) -> bool:
-    return (
-        name in (ROUTER, CHANNEL)
-        or vehicle_of_name(name) is not None
-        or _ego_of_name(name) is not None
-    )
 
 
 def _subject_alternative_names(hosts: Sequence[str]) -> list[x509.GeneralName]:
@@ -143,7 +135,8 @@ def _write_pair(
 def _is_store_file(filename: str) -> bool:
     """ca.pem, ca-key.pem, <principal>.pem or <principal>-key.pem."""
     stem = filename.removesuffix(".pem").removesuffix("-key")
-    return stem == CA or _is_principal(stem)
+    named = vehicle_of_name(stem) is not None or _ego_of_name(stem) is not None
+    return named or stem in (CA, ROUTER, CHANNEL)
 
 
 def issue(
@@ -219,34 +212,24 @@ class KeyStore:
             raise ValueError(f"no CA certificate {self.ca_path} (issue one with v2x keys)")
 
     def credentials(self, name: str) -> Credentials:
-        certificate = _certificate_file(self.directory, name)
-        private_key = _key_file(self.directory, name)
-        for path in (certificate, private_key):
-            if not path.is_file():
-                kind = "certificate" if path == certificate else "private key"
-                raise ValueError(
-                    f"no {kind} for {name} in {self.directory} (issue it with v2x keys)"
-                )
+        """`name`'s files, both read here: Zenoh would report a corrupt certificate as
+        "peer sent no certificates"."""
+        certificate, private_key = self._files(name)
+        self._read_certificate(certificate)
+        self._read_private_key(private_key)
         return Credentials(name, self.ca_path, certificate, private_key)
 
     def ca_certificate(self) -> x509.Certificate:
         return self._read_certificate(self.ca_path)
 
     def load_certificate(self, name: str) -> x509.Certificate:
-        return self._read_certificate(self.credentials(name).certificate)
+        return self._read_certificate(self._files(name)[0])
 
     def certificate_der(self, name: str) -> bytes:
         return self.load_certificate(name).public_bytes(serialization.Encoding.DER)
 
     def load_private_key(self, name: str) -> ec.EllipticCurvePrivateKey:
-        path = self.credentials(name).private_key
-        try:
-            key = serialization.load_pem_private_key(path.read_bytes(), password=None)
-        except (ValueError, TypeError) as error:  # TypeError: it wants a password
-            raise ValueError(f"{path} is not an unencrypted PEM private key ({error})") from None
-        if not isinstance(key, ec.EllipticCurvePrivateKey):
-            raise ValueError(f"{path} is not an elliptic-curve key")
-        return key
+        return self._read_private_key(self._files(name)[1])
 
     def vehicles(self) -> list[int]:
         """The vehicles this store has certificates for, from its file names."""
@@ -257,9 +240,30 @@ class KeyStore:
         found = (_ego_of_name(p.stem) for p in self.directory.glob("ego-*.pem"))
         return sorted(k for k in found if k is not None)
 
+    def _files(self, name: str) -> tuple[Path, Path]:
+        """`name`'s certificate and private key, which must both be there."""
+        certificate = _certificate_file(self.directory, name)
+        private_key = _key_file(self.directory, name)
+        for kind, path in (("certificate", certificate), ("private key", private_key)):
+            if not path.is_file():
+                raise ValueError(
+                    f"no {kind} for {name} in {self.directory} (issue it with v2x keys)"
+                )
+        return certificate, private_key
+
     @staticmethod
     def _read_certificate(path: Path) -> x509.Certificate:
         try:
             return x509.load_pem_x509_certificate(path.read_bytes())
         except ValueError:
             raise ValueError(f"{path} is not a PEM certificate") from None
+
+    @staticmethod
+    def _read_private_key(path: Path) -> ec.EllipticCurvePrivateKey:
+        try:
+            key = serialization.load_pem_private_key(path.read_bytes(), password=None)
+        except (ValueError, TypeError):  # TypeError: it wants a password
+            raise ValueError(f"{path} is not an unencrypted PEM private key") from None
+        if not isinstance(key, ec.EllipticCurvePrivateKey):
+            raise ValueError(f"{path} is not an elliptic-curve key")
+        return key
