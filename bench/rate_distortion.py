@@ -11,7 +11,10 @@ and for the codec's automatic choice at the same budgets (with both codebooks, a
 evaluate --budget` has them), the teammate graphs of the test pairs cross the codec
 (v2x.over_codec.receive_all: where a quantizer cannot fit every node the codec drops nodes,
 least useful first) and NOPE scores the pairs as received (nope.evaluate.nope_decisions,
-score), the flow of `v2x evaluate`. The reference is float32 with no budget.
+score), the flow of `v2x evaluate`. The reference is float32 with no budget. The curve
+"auto+signed" is auto inside the security envelope of a secured run (docs/wire-format.md,
+section 13): each packet is encoded for its budget minus its envelope (the certificate in
+every tenth packet, the digest otherwise), and its size counts the envelope.
 
 Two F1s are recorded. `f1` is `v2x evaluate`'s: the truth is the correspondences among the
 nodes that arrived. `f1_e2e` (end to end, the one plotted and used for the verdict) keeps
@@ -41,6 +44,8 @@ import numpy as np
 BUDGETS = tuple(2**k for k in range(8, 17))  # 256 B .. 64 KiB
 TOLERANCE = 0.01  # relative distance to the float32 F1
 AUTO = "auto"
+SIGNED = "auto+signed"  # auto inside a security envelope whose bytes count in the budget
+CERTIFICATE_EVERY = 10  # a secured vehicle sends its certificate once a second at 10 Hz
 
 
 def generated_dataset(scratch: str | Path, pairs: int, seed: int = 1) -> Path:
@@ -55,13 +60,47 @@ def generated_dataset(scratch: str | Path, pairs: int, seed: int = 1) -> Path:
     return path
 
 
-def evaluate_point(model, pairs, sent_true: int, budget, quantizer, book) -> dict[str, Any]:
-    """One (quantizer, budget) point: the pairs through the codec, then NOPE, then metrics."""
+def signed_overheads(count: int) -> list[int]:
+    """The envelope bytes of `count` consecutive packets of one secured vehicle: the
+    certificate in every CERTIFICATE_EVERY-th (the size of a run's vehicle certificate,
+    from a key store issued here), the digest in the others."""
+    from codec.envelope import envelope_overhead
+    from codec.principals import vehicle_name
+    from v2x.identity import issue
+
+    with tempfile.TemporaryDirectory() as keys:
+        certificate = len(issue(keys, [0], []).certificate_der(vehicle_name(0)))
+    with_certificate, with_digest = envelope_overhead(certificate), envelope_overhead(None)
+    return [with_certificate if k % CERTIFICATE_EVERY == 0 else with_digest for k in range(count)]
+
+
+def receive_signed(pairs, budget: int, book, overheads: list[int]):
+    """Like receive_all under auto, each packet encoded for the budget its envelope
+    leaves (as a secured vehicle does); sizes include the envelope."""
+    from v2x.over_codec import received
+
+    arrived, sizes = [], []
+    for pair, overhead in zip(pairs, overheads):
+        pair, size = received(pair, budget=budget - overhead, quantizer=None, book=book)
+        arrived.append(pair)
+        sizes.append(size + overhead)
+    return arrived, sizes
+
+
+def evaluate_point(
+    model, pairs, sent_true: int, budget, quantizer, book, overheads: list[int] | None = None
+) -> dict[str, Any]:
+    """One (quantizer, budget) point: the pairs through the codec, then NOPE, then metrics.
+    With `overheads` (the SIGNED curve), every packet is signed within the budget."""
     from nope.evaluate import HEADLINE_METRICS, nope_decisions, score
     from nope.metrics import MatchCounts
     from v2x.over_codec import receive_all
 
-    arrived, sizes = receive_all(pairs, budget, None if quantizer == AUTO else quantizer, book)
+    if overheads is not None:
+        arrived, sizes = receive_signed(pairs, budget, book, overheads)
+    else:
+        single = None if quantizer == AUTO else quantizer
+        arrived, sizes = receive_all(pairs, budget, single, book)
     decisions, _ = nope_decisions(model, arrived)
     metrics = score(arrived, decisions)
     counts = MatchCounts()
@@ -118,14 +157,14 @@ def curve_names(books: dict) -> tuple[list[str], dict[str, str]]:
             skipped[q] = reasons[q]
         else:
             names.append(q)
-    return names + [AUTO], skipped
+    return names + [AUTO, SIGNED], skipped
 
 
 def curve_book(name: str, books: dict):
     """The codebook a curve's packets use: its own for pca and pq; for auto both of them, as
     `v2x evaluate --budget` gives the codec every codebook of the checkpoint; none for the
     rest."""
-    if name == AUTO:
+    if name in (AUTO, SIGNED):
         return [book for book in (books.get("pca"), books.get("pq")) if book is not None]
     return books.get(name)
 
@@ -137,9 +176,11 @@ def sweep(model, pairs, budgets, books: dict, log=print) -> tuple[dict, dict, di
     reference = evaluate_point(model, pairs, sent_true, None, "float32", None)
     names, skipped = curve_names(books)
     curves: dict[str, list[dict]] = {}
+    overheads = signed_overheads(len(pairs))
     for name in names:
         book = curve_book(name, books)
-        full = saturation(pairs, name, book)
+        # signed packets never saturate: the envelope always takes its bytes
+        full = None if name == SIGNED else saturation(pairs, name, book)
         points: list[dict] = []
         saturated: dict | None = None
         for budget in budgets:
@@ -147,7 +188,8 @@ def sweep(model, pairs, budgets, books: dict, log=print) -> tuple[dict, dict, di
                 points.append({**saturated, "budget": budget})
                 continue
             try:
-                point = evaluate_point(model, pairs, sent_true, budget, name, book)
+                signed = overheads if name == SIGNED else None
+                point = evaluate_point(model, pairs, sent_true, budget, name, book, signed)
             except ValueError as error:  # below the smallest packet, or unusable here
                 if "minimum packet size" in str(error):
                     points.append({"quantizer": name, "budget": budget, "error": str(error)})
@@ -210,10 +252,10 @@ def print_tables(curves: dict, budgets) -> None:
     ]
     for title, key, spec in columns:
         print(f"{title}:")
-        print(f"{'budget':>9s}" + "".join(f"{n:>10s}" for n in names))
+        print(f"{'budget':>9s}" + "".join(f"{n:>12s}" for n in names))
         for k, budget in enumerate(budgets):
             cells = [curves[n][k].get(key) for n in names]
-            print(f"{bytes_label(budget):>9s}" + "".join(fmt(c, spec, 10) for c in cells))
+            print(f"{bytes_label(budget):>9s}" + "".join(fmt(c, spec, 12) for c in cells))
 
 
 def plot(reference: dict, curves: dict, result: dict, budgets, path: Path, title: str) -> Path:

@@ -89,7 +89,7 @@ def test_rate_distortion(tmp_path, small_dataset, checkpoint):
     assert_png(tmp_path / "rate_distortion.png")
     budgets = result["budgets"]
     assert budgets == sorted(budgets) and budgets[0] == 256 and budgets[-1] == 65536
-    expected = set(codec.QUANTIZERS) | {"auto"}
+    expected = set(codec.QUANTIZERS) | {"auto", "auto+signed"}
     assert set(result["curves"]) | set(result["skipped_curves"]) == expected
     assert {"float32", "float16", "int8", "int4", "sign", "pca", "pq"} <= set(result["curves"])
     assert result["pq_subvectors"] == 48
