@@ -12,10 +12,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from helpers import wait_until
 
+import codec
+from codec.envelope import Signer
+from nope.graph import ObservationGraph
 from v2x.channel import run_channel
+from v2x.identity import issue
 from v2x.shaper import ShaperConfig, on_air_size
 from v2x.transport import (
     declare_data_publisher,
@@ -25,6 +30,7 @@ from v2x.transport import (
     rx_all,
     tx_key,
 )
+from v2x.trust import verifier_for
 
 
 @dataclass
@@ -54,7 +60,7 @@ def start_channel(tmp_path) -> Iterator:
     threads: list[threading.Thread] = []
     sessions = []
 
-    def start(config: ShaperConfig) -> Harness:
+    def start(config: ShaperConfig, verifier=None) -> Harness:
         harness = Harness(free_endpoint(), tmp_path / "events.jsonl")
         router_stop, channel_stop, ready = threading.Event(), threading.Event(), threading.Event()
         stops.extend([channel_stop, router_stop])  # channel first, then its router
@@ -69,6 +75,7 @@ def start_channel(tmp_path) -> Iterator:
                     channel_stop,
                     event_log=harness.log,
                     ready=ready,
+                    verifier=verifier,
                 )
             )
 
@@ -245,3 +252,26 @@ def test_killed_channel_leaves_a_complete_log(tmp_path):
             session.close()
         router_stop.set()
         router.join(timeout=10)
+
+
+def test_a_verifying_channel_drops_what_fails_before_the_radio(start_channel, tmp_path):
+    store = issue(tmp_path / "keys", vehicles=[1, 2], egos=[])
+    harness = start_channel(ShaperConfig(), verifier=verifier_for(store.directory))
+    vehicle_1 = Signer(store.load_private_key("vehicle-1"), store.certificate_der("vehicle-1"))
+    vehicle_2 = Signer(store.load_private_key("vehicle-2"), store.certificate_der("vehicle-2"))
+    graph = ObservationGraph(np.zeros((3, 3)), np.eye(3, 8, dtype=np.float32), [1, 2, 3], [1] * 3)
+
+    def packet(sender: int, seq: int) -> bytes:
+        return codec.encode(graph, sender_id=sender, seq=seq)
+
+    publisher = publisher_for(harness, "1")
+    good = vehicle_1.seal(packet(1, 0), time.time_ns())
+    forged = vehicle_2.seal(packet(1, 1), time.time_ns())  # vehicle 2's key, as vehicle 1
+    for payload in (packet(1, 2), forged, good, good, b"garbage"):
+        publisher.put(payload)
+    assert wait_until(lambda: len(harness.received) >= 1, 5.0)
+    time.sleep(0.3)  # anything else would have arrived by now
+    stats = harness.stop()
+    assert [payload for _, _, payload, _ in harness.received] == [good]
+    assert stats["rejected"] == {"unsigned": 1, "wrong_signer": 1, "replay": 1, "malformed": 1}
+    assert stats["offered_packets"] == 1  # the rejected never took radio time
