@@ -487,9 +487,10 @@ def test_overloaded_run_stays_under_the_cap(start_run, checkpoint):
 
 def test_killed_vehicle_and_garbage(start_run, checkpoint, router):
     run_id = f"kill{os.getpid()}"
+    # Insecure: the garbage is put on the router directly, as nobody could in a secured run.
     run = start_run(
         ["--vehicles", "3", "--duration", "5", "--seed", str(SEED), "--checkpoint",
-         str(checkpoint), "--connect", router, "--run", run_id]
+         str(checkpoint), "--connect", router, "--run", run_id, "--insecure"]
     )  # fmt: skip
     go = run.wait_for_event("go")
     session = open_session("client", connect=[router])
@@ -512,10 +513,15 @@ def test_killed_vehicle_and_garbage(start_run, checkpoint, router):
         status, report = run.finish()
     finally:
         session.close()
-    assert status == 0, run.output
+    assert status == 1, run.output  # the killed vehicle is a run error
     assert run.group_is_empty()
+    assert [(e["proc"], e["kind"]) for e in report["run"]["errors"]] == [("vehicle-1", "died")]
     assert [x["vehicle"] for x in report["membership"]["left"]] == ["1"]
     assert report["processes"]["vehicle-1"]["exitcode"] == -signal.SIGKILL
+    # Senders that are not the run's vehicles are no vehicles of the report.
+    assert set(report["vehicles"]) == {"0", "1", "2"}
+    assert set(report["membership"]["unknown"]) == {"5", "7", "8", "9", "10", "30"}
+    assert report["security"]["mode"] == "insecure" and "warning" in report["security"]
     assert report["drops"]["decode"] == 5  # counted, never fatal
     skipped = report["ego"]["skipped_pairs"]
     assert skipped["feature_dim"] == 1 and skipped["unknown_vehicle"] == 1
@@ -524,6 +530,39 @@ def test_killed_vehicle_and_garbage(start_run, checkpoint, router):
     assert {e["vehicle"] for e in late if e["event"] == "sent"} == {0, 2}
     assert any(e["event"] == "pair" for e in late)
     assert report["vehicles"]["0"]["sent"] >= 40  # of 50, allowing for a busy machine
+
+
+def test_a_killed_channel_and_forged_packets_are_run_errors(start_run, checkpoint, router):
+    run_id = f"forge{os.getpid()}"
+    run = start_run(
+        ["--vehicles", "2", "--duration", "3", "--seed", str(SEED), "--checkpoint",
+         str(checkpoint), "--connect", router, "--run", run_id, "--insecure"]
+    )  # fmt: skip
+    go = run.wait_for_event("go")
+    session = open_session("client", connect=[router])
+    try:
+        # A vehicle that is not the run's, by its liveliness token only.
+        token = session.liveliness().declare_token(f"v2x/{run_id}/alive/17")
+        time.sleep(max(0.0, go["epoch_wall"] + 1.0 - time.time()))
+        # Vehicle 1's packets, put straight on its delivery key: no channel carried them.
+        forged = codec.encode(World(None, SEED).observe(1).graph, sender_id=1)
+        for _ in range(2):
+            session.put(f"v2x/{run_id}/rx/1", forged)
+        time.sleep(0.2)
+        os.kill(run.pid_of("channel"), signal.SIGKILL)
+        status, report = run.finish()
+        token.undeclare()
+    finally:
+        session.close()
+    assert status == 1, run.output
+    assert run.group_is_empty()
+    errors = {(e["proc"], e["kind"]) for e in report["run"]["errors"]}
+    assert errors == {("channel", "died"), ("vehicle-1", "counts")}, report["run"]["errors"]
+    died = next(e for e in report["run"]["errors"] if e["kind"] == "died")
+    assert died["exitcode"] == -signal.SIGKILL and "before the shutdown" in died["error"]
+    assert {x["vehicle"] for x in report["membership"]["joined"]} == {"0", "1"}
+    assert report["membership"]["unknown"]["17"]["joined"] == 1
+    assert "ERROR     channel (died)" in run.output
 
 
 def test_ctrl_c_stops_everything_and_reports(start_run):

@@ -3,6 +3,12 @@
 Pure: LogReader reads the logs, Report folds their events into the report and the live
 progress line, summary_text prints it. Nothing here starts a process or reads a clock, so
 a report can be rebuilt from a run's logs at any time (docs/emulator.md lists the fields).
+
+The report believes only what the run's own processes could know. Only the run's vehicles
+(its team) are vehicles; any other name seen on a key or a liveliness token is counted
+under membership.unknown. The run errors (v2x.emulator.run_checks) flag what cannot
+have happened in a healthy run, and the security section (v2x.emulator.security_report)
+what the egos refused.
 """
 
 from __future__ import annotations
@@ -17,11 +23,23 @@ from typing import Any
 
 from nope.metrics import MatchCounts
 from v2x.emulator.options import EmulateOptions
+from v2x.emulator.run_checks import (
+    WINDOW_S,
+    ChildExit,
+    Sample,
+    died,
+    excess_throughput,
+    impossible_counts,
+    lag_spread,
+    max_window_bytes,
+    vehicle_order,
+)
+from v2x.emulator.security_report import SecurityFold, security_line
 from v2x.emulator.track_report import TrackingFold
 from v2x.runtime import RunClock
 
-WINDOW_S = 1.0  # the window of channel.max_window_throughput_bps
 AOI_SAMPLE_S = 0.01  # age of information is sampled on this grid
+CHANNEL_NAME = "channel"  # v2x.transport.CHANNEL_ID (not imported: that module loads Zenoh)
 
 
 def fmt(value: Any, spec: str = ".1f") -> str:
@@ -107,57 +125,58 @@ def percentiles(values: Iterable[float], scale: float = 1.0) -> dict[str, float 
     }
 
 
-def max_window_bytes(times: list[float], sizes: list[int], window: float) -> int:
-    """Most bytes in any half-open window [t, t + window) starting at an event."""
-    order = sorted(range(len(times)), key=times.__getitem__)
-    t = [times[i] for i in order]
-    s = [sizes[i] for i in order]
-    best = total = lo = 0
-    for hi in range(len(t)):
-        total += s[hi]
-        while t[hi] - t[lo] >= window:
-            total -= s[lo]
-            lo += 1
-        best = max(best, total)
-    return best
-
-
 def _median(values: list[float]) -> float | None:
     import numpy as np
 
     return float(np.median(values)) if values else None
 
 
-class Report:
-    """Folds the events of a run into the report; also gives the live progress line."""
+def _vehicle_figures() -> dict[str, Any]:
+    return {
+        "sent": 0,
+        "sent_bytes": 0,
+        "delivered": 0,
+        "delivered_bytes": 0,
+        "received": 0,
+        "skipped_frames": 0,
+        "encode_errors": 0,
+        "budget": None,
+        "cpu_s": None,
+        "lateness": [],
+    }
 
-    def __init__(self, options: EmulateOptions, run: str):
+
+class Report:
+    """Folds the events of a run into the report; also gives the live progress line.
+
+    team: the vehicle ids of the run, by default the vehicles these options start. Only
+    they are vehicles in the report; any other name, on a key or a liveliness token, is
+    counted under membership.unknown (a forged token or packet must not make a vehicle).
+    """
+
+    def __init__(self, options: EmulateOptions, run: str, team: set[int] | None = None):
         self.options = options
         self.run = run
-        self.vehicles: dict[str, dict[str, Any]] = defaultdict(
-            lambda: {
-                "sent": 0,
-                "sent_bytes": 0,
-                "delivered": 0,
-                "delivered_bytes": 0,
-                "received": 0,
-                "skipped_frames": 0,
-                "encode_errors": 0,
-                "budget": None,
-                "cpu_s": None,
-                "lateness": [],
-            }
-        )
+        first = options.first_vehicle
+        # The vehicles that ran on this host: only their sent counts are in its logs.
+        self.local_vehicles = {str(v) for v in range(first, first + options.vehicles)}
+        self.team = {str(v) for v in team} if team is not None else set(self.local_vehicles)
+        self.vehicles: dict[str, dict[str, Any]] = {}
+        self.unknown: dict[str, dict[str, int]] = {}
         self.offered_packets = self.offered_bytes = 0
         self.delivered_packets = self.delivered_bytes = 0
         self.drops = {"queue": 0, "loss": 0, "decode": 0}
         self.channel_stats: dict[str, Any] | None = None
         self.departures: list[tuple[float, int]] = []  # (departure, payload bytes)
+        # sender -> the radio model's delivery times, in the channel's order
+        self.delivery_times: dict[str, list[float]] = defaultdict(list)
         # The ego whose arrivals measure the throughput: ego 0, the first one.
         self.receiver: str | None = "0" if options.egos else None
-        self.arrivals: list[tuple[float, int]] = []  # at the receiver: (t, bytes), all samples
-        self.latencies: list[float] = []  # seconds, capture to arrival, every decoded packet
-        self.fresh: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
+        self.samples: dict[str, list[Sample]] = defaultdict(list)  # ego -> all on rx/**
+        # (ego, teammate) -> (arrival, capture) of every packet the ego accepted from it,
+        # in the ego's order
+        self.accepted: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
+        self.latencies: list[float] = []  # seconds, capture to arrival, teammates' packets
         self.pairs = self.overlap_correct = self.tp = self.fp = self.fn = 0
         self.pe: list[float] = []
         self.re: list[float] = []
@@ -166,9 +185,12 @@ class Report:
         self.joined: list[dict[str, Any]] = []
         self.left: list[dict[str, Any]] = []
         self.processes: dict[str, dict[str, Any]] = {}
+        self.exits: list[ChildExit] = []
+        self.shutdown_begun = False  # the orchestrator's "shutdown" event has been read
         self.children_cpu_s: float | None = None
-        self.errors: list[dict[str, Any]] = []
+        self.errors: list[dict[str, Any]] = []  # logged by the processes themselves
         self.tracking = TrackingFold()  # the "tracking" section (v2x.emulator.track_report)
+        self.security = SecurityFold(options.insecure)
 
     def _ego(self, ego: Any) -> dict[str, Any]:
         return self.egos.setdefault(
@@ -176,57 +198,85 @@ class Report:
             {"received": 0, "decoded": 0, "decode_errors": 0, "pairs": 0, "skipped_pairs": 0},
         )
 
+    def _teammate(self, vehicle: Any) -> dict[str, Any] | None:
+        """The figures of a vehicle of the team; None for any other name."""
+        name = str(vehicle)
+        if name not in self.team:
+            return None
+        return self.vehicles.setdefault(name, _vehicle_figures())
+
+    def _stranger(self, name: Any) -> dict[str, int]:
+        """The counts of a name that is not the team's: joined and left (its liveliness
+        token, as ego 0 saw it), offered (packets on tx/<name> at the channel), arrived
+        (packets on rx/<name> at the egos, accepted or not)."""
+        return self.unknown.setdefault(
+            str(name), {"joined": 0, "left": 0, "offered": 0, "arrived": 0}
+        )
+
     def add(self, e: dict[str, Any]) -> None:
         kind, t, proc = e.get("event"), e.get("t"), e.get("proc", "")
         if "ego" in e:
             self.tracking.add(e)
+        self.security.add(e)
         if kind == "error":  # from any process, the channel and the router included
-            self.errors.append({"proc": proc, "error": e.get("error")})
+            self.errors.append({"proc": proc, "kind": "reported", "error": e.get("error")})
         elif proc == "channel":
             self._channel(kind, e)
-        elif kind == "sent":
-            v = self.vehicles[str(e["vehicle"])]
-            v["sent"] += 1
-            v["sent_bytes"] += e["bytes"]
-            v["lateness"].append(e["lateness_s"])
-        elif kind == "skipped":
-            self.vehicles[str(e["vehicle"])]["skipped_frames"] += e["frames"]
-        elif kind == "encode_error":
-            self.vehicles[str(e["vehicle"])]["encode_errors"] += 1
+        elif kind in ("sent", "skipped", "encode_error", "budget"):
+            self._vehicle(kind, e)
         elif kind in ("running", "vehicle_stop", "ego_stop"):
             # CPU seconds while the run ran: at the stop minus at step 0 (so the start-up,
             # imports and building the world, is left out).
             # An ego's inference worker reports its own, from its ready message to its stop.
-            who = self.vehicles[str(e["vehicle"])] if "vehicle" in e else self._ego(e["ego"])
+            who = self._teammate(e["vehicle"]) if "vehicle" in e else self._ego(e["ego"])
+            if who is None:
+                return
             sign = -1.0 if kind == "running" else 1.0
             spent = e.get("cpu_s", 0.0) + e.get("worker_cpu_s", 0.0)
             who["cpu_s"] = (who.get("cpu_s") or 0.0) + sign * spent
             if kind == "ego_stop":
                 who["ticks_skipped"] = e.get("ticks_skipped")
-        elif kind == "budget":
-            self.vehicles[str(e["vehicle"])]["budget"] = e["budget"]
-        elif kind in ("arrival", "decode_error"):
-            self._arrival(kind, e)
+        elif kind in ("arrival", "decode_error", "rejected"):
+            self._sample(kind, e)
         elif kind == "pair":
             self._pair(e)
         elif kind == "pair_skipped":
             self.skipped_pairs[e["reason"]] += 1
             self._ego(e["ego"])["skipped_pairs"] += 1
         elif kind in ("join", "leave") and str(e["ego"]) == self.receiver:
-            entry = {"vehicle": e["vehicle"], "t": t}
-            if kind == "join":
-                self.joined.append(entry)
-            elif t is not None and t < self.options.duration_s:
-                # Vehicles hold their token until the run's end: going earlier is leaving.
-                self.left.append(entry)
+            self._membership(kind, str(e["vehicle"]), t)
         elif kind == "spawn":
             self.processes[e["name"]] = {"pid": e["pid"], "exitcode": None}
         elif kind == "exit":
             self.processes.setdefault(e["name"], {})["exitcode"] = e["exitcode"]
+            # Both events are in the orchestrator's log, which is read in order.
+            self.exits.append(ChildExit(e["name"], e["exitcode"], t, not self.shutdown_begun))
+        elif kind == "shutdown" and proc == "orchestrator":
+            self.shutdown_begun = True
         elif kind == "stop" and proc == "orchestrator":
             self.children_cpu_s = e.get("children_cpu_s")
 
+    def _vehicle(self, kind: str, e: dict[str, Any]) -> None:
+        """An event of a vehicle process of this host (the orchestrator starts only team
+        members, so others are not expected)."""
+        v = self._teammate(e["vehicle"])
+        if v is None:
+            return
+        if kind == "sent":
+            v["sent"] += 1
+            v["sent_bytes"] += e["bytes"]
+            v["lateness"].append(e["lateness_s"])
+        elif kind == "skipped":
+            v["skipped_frames"] += e["frames"]
+        elif kind == "encode_error":
+            v["encode_errors"] += 1
+        elif kind == "budget":
+            v["budget"] = e["budget"]
+
     def _channel(self, kind: str | None, e: dict[str, Any]) -> None:
+        sender = str(e.get("sender"))
+        if kind in ("offered", "rejected") and sender not in self.team:
+            self._stranger(sender)["offered"] += 1
         if kind == "offered":
             self.offered_packets += 1
             self.offered_bytes += e["bytes"]
@@ -235,30 +285,52 @@ class Report:
         elif kind == "delivered":
             self.delivered_packets += 1
             self.delivered_bytes += e["bytes"]
-            v = self.vehicles[str(e["sender"])]
-            v["delivered"] += 1
-            v["delivered_bytes"] += e["bytes"]
             self.departures.append((e["departure"], e["bytes"]))
+            # The model's delivery time; the publish time ("t") of a log without it.
+            self.delivery_times[sender].append(e.get("delivered", e.get("t")))
+            v = self._teammate(sender)
+            if v is not None:
+                v["delivered"] += 1
+                v["delivered_bytes"] += e["bytes"]
         elif kind == "stats":
             self.channel_stats = e
 
-    def _arrival(self, kind: str, e: dict[str, Any]) -> None:
-        ego = self._ego(e["ego"])
+    def _sample(self, kind: str, e: dict[str, Any]) -> None:
+        """A packet that reached an ego on rx/<sender>: accepted and decoded ("arrival"),
+        not decodable ("decode_error"), or refused by its checks ("rejected")."""
+        ego_id, sender = str(e["ego"]), str(e["sender"])
+        t_arrival = e.get("t_arrival", e.get("t"))
+        ego = self._ego(ego_id)
         ego["received"] += 1
-        at_receiver = str(e["ego"]) == self.receiver
-        if at_receiver:
-            self.arrivals.append((e["t_arrival"], e["bytes"]))
+        self.samples[ego_id].append(Sample(t_arrival, e["bytes"], sender))
+        teammate = self._teammate(sender)
+        if teammate is None:
+            self._stranger(sender)["arrived"] += 1
+        if kind == "rejected":  # counted in the security section
+            return
         if kind == "decode_error":
             ego["decode_errors"] += 1
             self.drops["decode"] += 1
             return
         ego["decoded"] += 1
-        self.latencies.append(e["t_arrival"] - e["capture"])
-        self.fresh[(str(e["ego"]), str(e["sender"]))].append((e["t_arrival"], e["capture"]))
-        # Only for vehicles that sent or were delivered (so a forged sender id that decodes
-        # does not appear as a vehicle); the channel's log is read before the egos'.
-        if at_receiver and e["sender"] in self.vehicles:
-            self.vehicles[e["sender"]]["received"] += 1
+        if teammate is None:  # whatever it claims, it is no teammate's
+            return
+        self.accepted[(ego_id, sender)].append((t_arrival, e["capture"]))
+        self.latencies.append(t_arrival - e["capture"])
+        if ego_id == self.receiver:
+            teammate["received"] += 1
+
+    def _membership(self, kind: str, name: str, t: float | None) -> None:
+        """A liveliness token of `name` that ego 0 saw come or go."""
+        if name not in self.team and name != CHANNEL_NAME:
+            self._stranger(name)["joined" if kind == "join" else "left"] += 1
+            return
+        entry = {"vehicle": name, "t": t}
+        if kind == "join":
+            self.joined.append(entry)
+        elif t is not None and t < self.options.duration_s:
+            # Vehicles hold their token until the run's end: going earlier is leaving.
+            self.left.append(entry)
 
     def _pair(self, e: dict[str, Any]) -> None:
         self.pairs += 1
@@ -280,18 +352,24 @@ class Report:
             return None
         return MatchCounts(self.tp, self.fp, self.fn).f1
 
+    def received_samples(self) -> list[Sample]:
+        """Every packet that reached the receiver (ego 0)."""
+        return self.samples.get(self.receiver, []) if self.receiver is not None else []
+
     def rx_bps(self, since: float, until: float) -> float:
         span = max(until - since, 1e-9)
-        return 8 * sum(b for t, b in self.arrivals if since <= t < until) / span
+        return 8 * sum(x.bytes for x in self.received_samples() if since <= x.t < until) / span
 
     def progress_line(self, now: float) -> str:
         sent = sum(v["sent"] for v in self.vehicles.values())
         skipped = sum(self.skipped_pairs.values())
+        rejected = self.security.rejected_so_far()
         return (
             f"[{now:6.1f} s] sent {sent}  delivered {self.delivered_packets}  "
             f"drops q {self.drops['queue']} l {self.drops['loss']} "
             f"dec {self.drops['decode']}  rx {self.rx_bps(now - 1, now) / 1e6:.2f} Mbit/s  "
             f"pairs {self.pairs} (skipped {skipped})  F1 {fmt(self.f1(), '.3f')}"
+            + (f"  rejected {rejected}" if rejected else "")
         )
 
     def age_of_information(self, end: float) -> list[float]:
@@ -303,10 +381,10 @@ class Report:
 
         left = {str(x["vehicle"]): x["t"] for x in self.left}
         ages: list[float] = []
-        for (ego, sender), items in self.fresh.items():
+        for (ego, sender), accepted in self.accepted.items():
             if sender == ego:
                 continue
-            items.sort()
+            items = sorted(accepted)
             arrived = np.array([a for a, _ in items])
             newest = np.maximum.accumulate(np.array([c for _, c in items]))
             stop = min(end, left.get(sender, end))
@@ -317,18 +395,42 @@ class Report:
             ages.extend((grid - newest[index]).tolist())
         return ages
 
+    def run_errors(self) -> list[dict[str, Any]]:
+        """The errors the processes logged, then those the checks find (run_checks)."""
+        o = self.options
+        killed = {x.name for x in self.exits if x.exitcode != 0}
+        received = {ego_sender: len(x) for ego_sender, x in self.accepted.items()}
+        counts = impossible_counts(
+            {v: f["sent"] for v, f in self.vehicles.items()},
+            {v: f["delivered"] for v, f in self.vehicles.items()},
+            received,
+            sent_known=self.local_vehicles & self.team,
+            delivered_known=o.channel,
+            killed=killed,
+        )
+        spreads: dict[str, float | None] = {}
+        for ego in self.samples:
+            if not o.channel:  # the model's delivery times are on another host
+                spreads[ego] = None
+                continue
+            arrivals = {s: [a for a, _ in x] for (k, s), x in self.accepted.items() if k == ego}
+            spreads[ego] = lag_spread(self.delivery_times, arrivals)
+        throughput = excess_throughput(self.samples, o.shaper_config(), spreads)
+        return self.errors + died(self.exits) + counts + throughput
+
     def build(self, *, interrupted: bool, seconds: float) -> dict[str, Any]:
         o = self.options
         measured = max(min(seconds, o.duration_s + o.grace_s), 1e-9)
-        received = sum(b for _, b in self.arrivals)
+        at_receiver = self.received_samples()
+        received = sum(x.bytes for x in at_receiver)
         window = max_window_bytes(
-            [t for t, _ in self.arrivals], [b for _, b in self.arrivals], WINDOW_S
+            [x.t for x in at_receiver], [x.bytes for x in at_receiver], WINDOW_S
         )
         departed = max_window_bytes(
             [t for t, _ in self.departures], [b for _, b in self.departures], WINDOW_S
         )
         vehicles = {}
-        for vid in sorted(self.vehicles, key=lambda v: (not v.isdigit(), v.zfill(6))):
+        for vid in sorted(self.vehicles, key=vehicle_order):
             v = dict(self.vehicles[vid])
             lateness = v.pop("lateness")
             v["lateness_ms"] = percentiles(lateness, 1e3)
@@ -352,7 +454,8 @@ class Report:
                 "alternatives": o.alternatives,
                 "connect": o.connect,
                 "interrupted": interrupted,
-                "errors": self.errors,
+                "team": sorted(self.team, key=vehicle_order),
+                "errors": self.run_errors(),
             },
             "channel": {
                 "rate_bps": o.rate_bps,
@@ -386,8 +489,13 @@ class Report:
                 "per_ego": self.egos,
             },
             "tracking": self.tracking.build(),
+            "security": self.security.build(),
             "vehicles": vehicles,
-            "membership": {"joined": self.joined, "left": self.left},
+            "membership": {
+                "joined": self.joined,
+                "left": self.left,
+                "unknown": dict(sorted(self.unknown.items(), key=lambda x: vehicle_order(x[0]))),
+            },
             "processes": self.processes,
             "cpu_s": {
                 # While the run ran (from step 0 to the stop).
@@ -401,22 +509,30 @@ class Report:
 
 
 def summary_text(r: dict[str, Any]) -> str:
-    """The human summary printed at the end of a run."""
+    """The human summary printed at the end of a run; its run errors come first."""
 
     c, d, e, lat = r["channel"], r["drops"], r["ego"], r["latency_ms"]
     k = r["tracking"]
     left = ", ".join(f"{x['vehicle']} at {x['t']:.1f} s" for x in r["membership"]["left"])
+    unknown = r["membership"]["unknown"]
     skipped = sum(v["skipped_frames"] for v in r["vehicles"].values())
     unsent = sum(v["encode_errors"] for v in r["vehicles"].values())
+    errors = r["run"]["errors"]
     lines = [
         f"run {r['run']['id']}: {r['run']['vehicles']} vehicles, {r['run']['egos']} ego(s), "
-        f"{r['run']['seconds']:.1f} s{' (interrupted)' if r['run']['interrupted'] else ''}",
+        f"{r['run']['seconds']:.1f} s{' (interrupted)' if r['run']['interrupted'] else ''}"
+        f"{f'; {len(errors)} RUN ERROR(S)' if errors else ''}",
+    ]
+    for error in errors:
+        lines.append(f"  ERROR     {error['proc']} ({error.get('kind')}): {error['error']}")
+    lines += [
         f"  channel   {c['rate_bps'] / 1e6:.3g} Mbit/s {c['mode']}: offered "
         f"{c['offered_packets']} packets / {c['offered_bytes']} B, delivered "
         f"{c['delivered_packets']} / {c['delivered_bytes']} B",
         f"  receiver  ego {c['receiver']}: {c['throughput_bps'] / 1e6:.3f} Mbit/s mean, "
         f"{c['max_window_throughput_bps'] / 1e6:.3f} Mbit/s in the busiest 1 s",
         f"  drops     queue {d['queue']}, loss {d['loss']}, decode {d['decode']}",
+        security_line(r["security"]),
         f"  latency   p50 {fmt(lat['p50'])} ms, p95 {fmt(lat['p95'])} ms, "
         f"p99 {fmt(lat['p99'])} ms; age of information p50 "
         f"{fmt(r['age_of_information_ms']['p50'])} ms",
@@ -433,8 +549,7 @@ def summary_text(r: dict[str, Any]) -> str:
         f"started, {sum(k['tracks_dropped'].values())} dropped; tracker "
         f"{fmt(k['tracker_ms']['mean'], '.1f')} ms per frame",
         f"  vehicles  {len(r['vehicles'])} seen, {skipped} frames skipped (late), {unsent} "
-        f"not encodable; left during the run: {left or 'none'}",
+        f"not encodable; left during the run: {left or 'none'}"
+        + (f"; unknown names: {', '.join(unknown)}" if unknown else ""),
     ]
-    for error in r["run"]["errors"]:
-        lines.append(f"  error     {error['proc']}: {error['error']}")
     return "\n".join(lines)
