@@ -290,7 +290,7 @@ def test_report_tracking_section_of_pairs_never_tracked():
     "flags",
     [
         ["--budget", "foo"],
-        ["--vehicles", "0"],
+        ["--vehicles", "-1"],
         ["--rate-mbps", "-1"],
         ["--duration", "0"],
         ["--mode", "broadcast"],

@@ -173,6 +173,12 @@ class Orchestrator:
             expected.add(f"vehicle-{vid}")
         return self._wait_ready(expected)
 
+    def team(self) -> set[int] | None:
+        """The vehicles that belong to the run: a secured run's are those its key store
+        certifies (on every host); an insecure run can prove nothing, so only the vehicles
+        this host starts (None: the report's default)."""
+        return set(self.secured.vehicles) if self.secured else None
+
     def _secure(self) -> Secured:
         """The run's identities: the key store given, or one issued now for this run's
         vehicles and egos (and removed with the run)."""
@@ -240,7 +246,7 @@ class Orchestrator:
         self.started = True
         self.log.event("go", epoch_wall=epoch, epoch_monotonic=self.clock.epoch_monotonic)
         reader = LogReader(self.parts, self.clock)
-        live = Report(o, self.run_id)
+        live = Report(o, self.run_id, self.team())
         workers = [c for c in self.children if c.name.startswith(("vehicle-", "ego-"))]
         end = o.duration_s + o.grace_s + 0.2
         next_line = 1.0
@@ -294,7 +300,7 @@ class Orchestrator:
     def report(self) -> dict[str, Any]:
         """Build the report from the logs, write it and the merged log, print the summary."""
         o = self.options
-        report = Report(o, self.run_id)
+        report = Report(o, self.run_id, self.team())
         for event in LogReader(self.parts, self.clock).poll():
             report.add(event)
         seconds = self.clock.now() if self.started else 0.0
