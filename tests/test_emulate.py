@@ -475,6 +475,12 @@ def test_overloaded_run_stays_under_the_cap(start_run, checkpoint):
     ego = report["ego"]["per_ego"]["0"]
     assert drops["decode"] == 0 and ego["decode_errors"] == 0
     assert ego["received"] == ego["decoded"] > 0
+    # A secured run (the default): every packet signed within its budget, and verified.
+    security = report["security"]
+    assert security["mode"] == "secure" and security["rejected_total"] == 0
+    assert security["verified"] == ego["received"]
+    sent = [e["bytes"] for e in events if e["event"] == "sent"]
+    assert sent and max(sent) <= 6000
     assert report["ego"]["pairs"] > 0
     assert report["ego"]["overlap_accuracy"] is not None
     assert report["latency_ms"]["p50"] > 0 and report["age_of_information_ms"]["p50"] > 0
