@@ -241,6 +241,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vehicles-c", type=int, help="vehicles on host C (default 3)")
     parser.add_argument("--lead", type=float, default=25.0, help="epoch this far ahead, s")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--own-keys-only",
+        action="store_true",
+        help="each host gets every certificate but only its own processes' private keys",
+    )
     args = parser.parse_args(argv)
     reason = unavailable_reason()
     if reason:
@@ -257,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         duration_s=args.duration or (8.0 if args.quick else 20.0),
         seed=args.seed,
         lead_s=args.lead,
+        own_keys_only=args.own_keys_only,
     )
     info = machine()
     load_before = os.getloadavg()

@@ -1,8 +1,9 @@
 """The secured multi-host recipe on namespaces acting as hosts (v2x.multihost).
 
 One real run: a router namespace, vehicles 0-1 on host B and 2-3 on host C, the channel
-and ego 0 on host D, every link mutual TLS under the run's CA with the router's ACL, and an
-intruder namespace whose sessions must get nothing in and nothing out. About 40 s.
+and ego 0 on host D, every link mutual TLS under the run's CA with the router's ACL, each
+host holding only its own private keys, and an intruder namespace whose sessions must get
+nothing in and nothing out. About 40 s.
 Skipped, with the reason, where network namespaces are unavailable (not root, no iproute2).
 """
 
@@ -59,15 +60,24 @@ def test_secured_run_over_hosts_refuses_the_intruder(tmp_path):
     if REASON is not None:
         pytest.skip(f"netns unavailable: {REASON}")
     before = host_links()
-    result = run_recipe(RecipeConfig(vehicles_b=2, vehicles_c=2, duration_s=7.0), tmp_path)
+    config = RecipeConfig(vehicles_b=2, vehicles_c=2, duration_s=7.0, own_keys_only=True)
+    result = run_recipe(config, tmp_path)
 
     # The lab is gone and the host's own interfaces were never touched.
     assert not set(result["namespaces"].values()) & set(existing_namespaces())
     assert host_links() == before
-    # Each host ran with a copy of the key store that cannot issue certificates.
-    for host in ("router", "hostb", "hostc", "hostd"):
-        assert (tmp_path / host / "keys" / "ca.pem").exists()
-        assert not (tmp_path / host / "keys" / "ca-key.pem").exists()
+    # Each host ran with a copy of the key store that cannot issue certificates, holding
+    # every certificate (the run's names) but only its own processes' private keys.
+    own_keys = {
+        "router": ["router-key.pem"],
+        "hostb": ["vehicle-0-key.pem", "vehicle-1-key.pem"],
+        "hostc": ["vehicle-2-key.pem", "vehicle-3-key.pem"],
+        "hostd": ["channel-key.pem", "ego-0-key.pem"],
+    }
+    for host, keys in own_keys.items():
+        store = tmp_path / host / "keys"
+        assert sorted(p.name for p in store.glob("*-key.pem")) == keys
+        assert (store / "ca.pem").exists() and (store / "vehicle-3.pem").exists()
 
     assert problems(result) == []  # everything below, and more, in one list
     hosts = result["hosts"]

@@ -137,6 +137,9 @@ class RecipeConfig:
     # Zenoh's log filter for the router (`python -m v2x.multihost router`, which is
     # `v2x router`): its own word on whom it refused what. None: no log.
     router_log: str | None = ROUTER_LOG
+    # Each host gets every certificate but only its own processes' private keys (instead
+    # of the whole store but ca-key.pem).
+    own_keys_only: bool = False
 
     def __post_init__(self) -> None:
         if self.vehicles_b < 2 or self.vehicles_c < 1:
@@ -309,15 +312,25 @@ def _python(*args: str) -> list[str]:
     return [sys.executable, "-m", *args]
 
 
-def _copy_store(source: Path, target: Path, names: Sequence[str] | None = None) -> Path:
-    """A host's copy of the key store: everything but ca-key.pem (or only `names`)."""
+def _copy_store(
+    source: Path, target: Path, names: Sequence[str] | None = None, own_keys_only: bool = False
+) -> Path:
+    """A host's copy of the key store: everything but ca-key.pem; with `own_keys_only`,
+    every certificate but only the private keys of `names` (the principals it runs: the
+    run's names come from the certificates' files, a process signs with its own key);
+    without that, `names` alone (ca.pem and their certificates and keys)."""
     target.mkdir(parents=True)
+    own = {f"{n}-key.pem" for n in names or ()}
     for path in sorted(source.glob("*.pem")):
-        keep = path.name != "ca-key.pem"
-        if names is not None:
-            keep = path.name in {"ca.pem"} | {f"{n}.pem" for n in names} | {
-                f"{n}-key.pem" for n in names
-            }
+        if path.name == "ca-key.pem":
+            continue
+        is_key = path.name.endswith("-key.pem")
+        if own_keys_only:
+            keep = not is_key or path.name in own
+        elif names is not None:
+            keep = path.name in {"ca.pem"} | {f"{n}.pem" for n in names} | own
+        else:
+            keep = True
         if keep:
             shutil.copy2(path, target / path.name)
     return target
@@ -352,7 +365,7 @@ def run_recipe(
 def _run_in(
     lab: MultiHostLab, config: RecipeConfig, work: Path, printer: Callable[[str], None]
 ) -> dict[str, Any]:
-    from codec.principals import vehicle_name
+    from codec.principals import CHANNEL, ROUTER, ego_name, vehicle_name
     from v2x.identity import issue
 
     run = config.run or f"mh-{os.getpid()}-{secrets.token_hex(2)}"
@@ -380,8 +393,14 @@ def _run_in(
     done = subprocess.run(keys_argv, capture_output=True, text=True, timeout=60, cwd=PROJECT)
     if done.returncode != 0:
         raise RuntimeError(f"v2x keys failed: {done.stderr.strip() or done.stdout.strip()}")
+    principals = {"router": [ROUTER]} | {
+        h.name: [*map(vehicle_name, h.vehicle_ids), *([CHANNEL] if h.channel else []),
+                 *(ego_name(k) for k in range(h.egos))]
+        for h in hosts
+    }  # fmt: skip
     stores = {
-        h: _copy_store(issuer, work / h / "keys") for h in ("router", "hostb", "hostc", "hostd")
+        h: _copy_store(issuer, work / h / "keys", names, own_keys_only=config.own_keys_only)
+        for h, names in principals.items()
     }
 
     # The router, listening on every address of its namespace.
