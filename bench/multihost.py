@@ -1,7 +1,7 @@
 """The secured multi-host recipe on namespaces acting as hosts, longer, with its figures.
 
 python -m bench.multihost --out DIR [--quick] [--duration S] [--vehicles-b N]
-    [--vehicles-c N] [--lead S] [--seed S]
+    [--vehicles-c N] [--lead S] [--seed S] [--own-keys-only]
 
 v2x.multihost builds a router namespace with a veth to each of four host namespaces:
 vehicles on host B and host C, the channel and ego 0 on host D (`--vehicles 0 --egos 1`),
