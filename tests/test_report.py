@@ -163,6 +163,16 @@ def test_errors_the_processes_logged_come_first():
     assert r["run"]["errors"][0]["error"] == "ZError: gone"
 
 
+def test_a_channel_that_hears_nothing_in_a_whole_run_is_a_run_error():
+    """A router for another run id or key store refuses everything, silently."""
+    unheard = [e for e in healthy_run() if e["event"] not in ("offered", "delivered", "arrival")]
+    r = report_of(unheard)
+    assert errors_of(r) == [("channel", "unheard")]
+    assert "vehicles sent 60" in r["run"]["errors"][0]["error"]
+    # without a channel here, silence proves nothing
+    assert report_of(unheard, options(channel=False))["run"]["errors"] == []
+
+
 def test_received_more_than_delivered_is_a_counts_error():
     # A forged packet on rx/1 that the (insecure) ego took for vehicle 1's.
     events = healthy_run() + [arrival("1", 1.55), arrival("1", 1.56)]

@@ -121,7 +121,18 @@ def open_session(
     credentials: Credentials | None = None,
     access_control: dict[str, Any] | None = None,
 ) -> zenoh.Session:
-    return zenoh.open(session_config(mode, listen, connect, credentials, access_control))
+    config = session_config(mode, listen, connect, credentials, access_control)
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as error:
+        if credentials is None or not connect:
+            raise
+        # Zenoh says only "Timeout!"; the usual causes of a refused TLS link are these.
+        raise ConnectionError(
+            f"{zenoh_error_text(error)}: no TLS session with {', '.join(connect)} as "
+            f"{credentials.name}. The router's certificate must name that address "
+            "(v2x keys --host ADDRESS), and both ends need the same run's key store"
+        ) from None
 
 
 def _check_chunk(name: str, value: str) -> str:

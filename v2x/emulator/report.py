@@ -32,6 +32,7 @@ from v2x.emulator.run_checks import (
     impossible_counts,
     lag_spread,
     max_window_bytes,
+    unheard,
     vehicle_order,
 )
 from v2x.emulator.security_report import SecurityFold, security_line
@@ -395,7 +396,7 @@ class Report:
             ages.extend((grid - newest[index]).tolist())
         return ages
 
-    def run_errors(self) -> list[dict[str, Any]]:
+    def run_errors(self, seconds: float) -> list[dict[str, Any]]:
         """The errors the processes logged, then those the checks find (run_checks)."""
         o = self.options
         killed = {x.name for x in self.exits if x.exitcode != 0}
@@ -416,7 +417,9 @@ class Report:
             arrivals = {s: [a for a, _ in x] for (k, s), x in self.accepted.items() if k == ego}
             spreads[ego] = lag_spread(self.delivery_times, arrivals)
         throughput = excess_throughput(self.samples, o.shaper_config(), spreads)
-        return self.errors + died(self.exits) + counts + throughput
+        sent_here = sum(f["sent"] for v, f in self.vehicles.items() if v in self.local_vehicles)
+        silence = unheard(self.offered_packets, sent_here, o.channel, seconds)
+        return self.errors + died(self.exits) + counts + throughput + silence
 
     def build(self, *, interrupted: bool, seconds: float) -> dict[str, Any]:
         o = self.options
@@ -455,7 +458,7 @@ class Report:
                 "connect": o.connect,
                 "interrupted": interrupted,
                 "team": sorted(self.team, key=vehicle_order),
-                "errors": self.run_errors(),
+                "errors": self.run_errors(seconds),
             },
             "channel": {
                 "rate_bps": o.rate_bps,

@@ -137,6 +137,20 @@ def impossible_counts(
     return errors
 
 
+def unheard(offered: int, sent: int, channel_local: bool, seconds: float) -> list[dict[str, Any]]:
+    """A channel of this host that was offered no packet in a whole run: no vehicle reached
+    it, though `sent` were sent here. The usual cause is a router for another run id or
+    key store, whose access control refuses everything: nothing else would say so."""
+    if not channel_local or offered or seconds < 1.0:
+        return []
+    here = f", though this host's vehicles sent {sent}" if sent else ""
+    message = (
+        f"the channel was offered no packet in {seconds:.1f} s{here}: is the router for "
+        "this --run and key store?"
+    )
+    return [run_error("channel", "unheard", message, sent=sent)]
+
+
 def vehicle_order(vehicle: str) -> tuple[bool, str]:
     """Vehicle ids in numeric order, any other name after them."""
     return (not vehicle.isdigit(), vehicle.zfill(6))
