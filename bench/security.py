@@ -583,6 +583,7 @@ def analyse(result: RunResult) -> dict[str, Any]:
         },
         "throughput": {
             "max_window_bps": max_window,
+            "report_max_window_bps": report["channel"]["max_window_throughput_bps"],
             "cap_bps": cap_bps,
             "radio_bound_bps": radio_bps,
             "rate_bps": RATE_BPS,
@@ -610,12 +611,10 @@ def analyse(result: RunResult) -> dict[str, Any]:
 def bars(analysis: dict[str, Any], scenario: Scenario) -> dict[str, Any]:
     """The four bars of a secured run (also evaluated on the others, to show them fail)."""
     fake = analysis["fake_joined"]
-    fakes = (
-        len(fake["at_the_ego"])
-        + len(fake["report_joined"])
-        + len(fake["report_vehicles"])
-        + max(0, (fake["alive_max_at_the_vehicles"] or 0) - fake["alive_allowed"])
-    )
+    # Fake names taken anywhere: by the ego, in the report, or counted by the vehicles.
+    names = {*fake["at_the_ego"], *fake["report_joined"], *fake["report_vehicles"]}
+    counted = max(0, (fake["alive_max_at_the_vehicles"] or 0) - fake["alive_allowed"])
+    fakes = max(len(names), counted)
     throughput = analysis["throughput"]
     result = {
         "no_forged_or_replayed_scored": {
@@ -893,6 +892,11 @@ def table(results: dict[str, Any]) -> str:
                     f"  {MODEL_LABELS[model]:50s} {row['sent']:6d} {through:7d} "
                     f"{row.get('scored', 0):6d}  {effect}"
                 )
+    lines.append(
+        "sent: messages (attack 4: tokens) the attacker sent; through: those the ego accepted "
+        "as a vehicle's (forged, replayed or tampered; attack 4: fake names the ego or the "
+        "vehicles took); scored: pairs the ego scored from them"
+    )
     return "\n".join(lines)
 
 
@@ -929,6 +933,7 @@ def bars_text(results: dict[str, Any]) -> str:
     share = results["share"]
     if share["pass"] is None:
         return "\n".join(lines)
+    lines.append("the cost, unattacked runs of 4 vehicles:")
     lines.append(
         f"  {verdict(share['pass'])}  {'scored share, secured / insecure >= 99 %':50s} "
         f"{share['share-secured']['share']:.4f} / {share['share-insecure']['share']:.4f} = "
@@ -1094,7 +1099,8 @@ def plot(results: dict[str, Any], timelines: dict[str, Any], path: Path) -> Path
     for k, (run, model) in enumerate(shown):
         counts = [(runs[run]["security"] or {}).get("rejected", {}).get(r, 0) for r in reasons]
         offset = (k - (len(shown) - 1) / 2) * height
-        ax.barh(ys + offset, counts, height * 0.95, color=COLOURS[model], label=MODEL_LABELS[model])
+        label = {"insider": "insider: vehicle-5 + ego-0", "relay": "relay: channel credential"}
+        ax.barh(ys + offset, counts, height * 0.95, color=COLOURS[model], label=label[model])
         for y, count in zip(ys + offset, counts):
             ax.text(max(count, 0), y, f" {count}", va="center", fontsize=7)
         most = max(most, *counts)
@@ -1102,7 +1108,7 @@ def plot(results: dict[str, Any], timelines: dict[str, Any], path: Path) -> Path
     ax.set_yticklabels(reasons)
     ax.invert_yaxis()
     ax.set_xscale("symlog", linthresh=1)
-    ax.set_xlim(0, most * 8)  # room for the labels and the legend
+    ax.set_xlim(0, most * 30)  # room for the labels and the legend
     ax.set_xlabel("packets the ego rejected (symlog scale)")
     ax.set_title("(d) Rejections by reason at the ego, secured runs", loc="left")
     ax.legend(fontsize=8, loc="upper right")
