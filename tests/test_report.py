@@ -244,6 +244,14 @@ def test_arrivals_above_what_the_channel_can_carry_are_a_throughput_error():
     assert r["channel"]["max_window_throughput_bps"] == error["window_bits"]
 
 
+def test_packets_that_never_crossed_the_channel_cannot_widen_its_allowance():
+    """A flood put on rx/1 directly: its arrivals pair with no delivery of the radio
+    model, so the lag spread stays that of the real packets, and the excess is an error."""
+    flood = [arrival("1", 0.05 + k / 1000) for k in range(300)]  # 2.4 Mbit in 0.3 s
+    r = report_of(sorted(healthy_run() + flood, key=lambda e: e["t"]))  # the ego's log order
+    assert ("ego-0", "throughput") in errors_of(r)
+
+
 def test_rejected_packets_count_towards_the_throughput():
     events = healthy_run() + [rejected("9", 2.5 + 0.006 * i, "unsigned") for i in range(150)]
     assert errors_of(report_of(events)) == [("ego-0", "throughput")]

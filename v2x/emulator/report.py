@@ -169,8 +169,8 @@ class Report:
         self.drops = {"queue": 0, "loss": 0, "decode": 0}
         self.channel_stats: dict[str, Any] | None = None
         self.departures: list[tuple[float, int]] = []  # (departure, payload bytes)
-        # sender -> the radio model's delivery times, in the channel's order
-        self.delivery_times: dict[str, list[float]] = defaultdict(list)
+        # sender -> the radio model's (delivery time, bytes), in the channel's order
+        self.delivery_times: dict[str, list[tuple[float, int]]] = defaultdict(list)
         # The ego whose arrivals measure the throughput: ego 0, the first one.
         self.receiver: str | None = "0" if options.egos else None
         self.samples: dict[str, list[Sample]] = defaultdict(list)  # ego -> all on rx/**
@@ -288,7 +288,7 @@ class Report:
             self.delivered_bytes += e["bytes"]
             self.departures.append((e["departure"], e["bytes"]))
             # The model's delivery time; the publish time ("t") of a log without it.
-            self.delivery_times[sender].append(e.get("delivered", e.get("t")))
+            self.delivery_times[sender].append((e.get("delivered", e.get("t")), e["bytes"]))
             v = self._teammate(sender)
             if v is not None:
                 v["delivered"] += 1
@@ -414,8 +414,7 @@ class Report:
             if not o.channel:  # the model's delivery times are on another host
                 spreads[ego] = None
                 continue
-            arrivals = {s: [a for a, _ in x] for (k, s), x in self.accepted.items() if k == ego}
-            spreads[ego] = lag_spread(self.delivery_times, arrivals)
+            spreads[ego] = lag_spread(self.delivery_times, self.samples[ego])
         throughput = excess_throughput(self.samples, o.shaper_config(), spreads)
         sent_here = sum(f["sent"] for v, f in self.vehicles.items() if v in self.local_vehicles)
         silence = unheard(self.offered_packets, sent_here, o.channel, seconds)

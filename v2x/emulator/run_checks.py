@@ -15,6 +15,7 @@ that the report (v2x.emulator.report) collected: nothing here reads a log or a c
 from __future__ import annotations
 
 import signal
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -190,14 +191,24 @@ def max_window_bytes(times: list[float], sizes: list[int], window: float) -> int
     return busiest_window(times, sizes, window)[0]
 
 
-def lag_spread(deliveries: Mapping[str, list[float]], arrivals: Mapping[str, list[float]]) -> float:
+def lag_spread(deliveries: Mapping[str, list[tuple[float, int]]], samples: list[Sample]) -> float:
     """Largest minus smallest (arrival at an ego - delivery by the radio model), in seconds.
 
-    deliveries: per sender, the model's delivery times in the channel's order; arrivals:
-    per sender, one ego's arrival times in its order. Zenoh keeps each key's packets in
-    order, so the n-th arrival from a sender is the n-th packet the channel delivered of it.
+    deliveries: per sender, the model's (delivery time, bytes) in the channel's order;
+    samples: every packet that reached one ego. Each sample is paired with the earliest
+    delivery not yet paired of the same sender and size before it (Zenoh keeps a key's
+    packets in order): a packet that never crossed the channel (put on rx/ directly) pairs
+    with nothing, and cannot stretch the spread and so hide itself in the allowance.
     """
-    lags = [a - d for s, times in arrivals.items() for a, d in zip(times, deliveries.get(s, []))]
+    waiting: dict[tuple[str, int], deque[float]] = {}
+    for sender, delivered in deliveries.items():
+        for t, size in delivered:
+            waiting.setdefault((sender, size), deque()).append(t)
+    lags = []
+    for sample in sorted(samples, key=lambda x: x.t):
+        queue = waiting.get((sample.sender, sample.bytes))
+        if queue and queue[0] <= sample.t:
+            lags.append(sample.t - queue.popleft())
     return max(lags) - min(lags) if lags else 0.0
 
 
