@@ -24,6 +24,7 @@ import pytest
 import codec
 from nope.graph import ObservationGraph
 from nope.pose import relative_pose
+from nope.tracking import TrackerConfig
 from v2x.cli import main
 from v2x.ego import ground_truth, snapshot
 from v2x.ego_tracking import EgoTracking
@@ -175,7 +176,11 @@ def test_ego_tracking_follows_teammates_late_lost_and_leaving():
         live = [e for e in mine if e["state"] != "dropped"]
         end = 19 if mate == 1 else 25  # 1 left at 20
         assert [e["step"] for e in live] == list(range(first, end + 1))  # every frame
-        assert all(e["posed"] and e["pe_m"] < 2.0 and e["re_deg"] < 5.0 for e in live)
+        # A pose from the frame its track is confirmed on (a tentative one gives none).
+        assert all(e["posed"] == (e["state"] in ("confirmed", "coasting")) for e in live)
+        posed = [e for e in live if e["posed"]]
+        assert len(posed) >= len(live) - TrackerConfig().confirm_fixes
+        assert all(e["pe_m"] < 2.0 and e["re_deg"] < 5.0 for e in posed)
         assert all(len(e["pose"]) == 3 and len(e["covariance"]) == 9 for e in live)
         # Overlap as the truth has it, also with a single common object (prior-guided).
         mine = [p for p in pairs if p["mate"] == mate and p["step"] < end]

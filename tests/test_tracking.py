@@ -143,8 +143,9 @@ def test_the_graph_recovers_a_known_trajectory():
     _, estimates, outcomes = run(drive)
     assert len(estimates) == drive.steps
     assert outcomes[0] is PacketOutcome.STARTED
-    assert estimates[0].state is TrackState.TENTATIVE
-    assert estimates[2].state is TrackState.CONFIRMED  # the third consistent fix confirms
+    confirm = TrackerConfig().confirm_fixes
+    assert all(estimates[s].state is TrackState.TENTATIVE for s in range(confirm - 1))
+    assert estimates[confirm - 1].state is TrackState.CONFIRMED  # the last fix needed
     tracked = [position_error(estimates[s], drive.truth(s)) for s in range(10, drive.steps)]
     raw = [position_error(drive.fixes[s], drive.truth(s)) for s in range(10, drive.steps)]
     # Odometry links the fixes: the track is about twice as accurate as a single fix.
@@ -222,7 +223,8 @@ def test_a_tentative_track_is_replaced_by_an_inconsistent_fix():
     _, estimates, outcomes = run(drive, replace_fix=wrong)
     assert outcomes[0] is PacketOutcome.STARTED
     assert outcomes[1] is PacketOutcome.STARTED  # one fix against one: the newer wins
-    assert estimates[3].state is TrackState.CONFIRMED
+    # the new track, from step 1, needs confirm_fixes consistent fixes
+    assert estimates[TrackerConfig().confirm_fixes].state is TrackState.CONFIRMED
     assert position_error(estimates[10], drive.truth(10)) < 0.2
 
 

@@ -272,7 +272,7 @@ class EgoTracking:
                     "covariance": _rounded(estimate.covariance, COVARIANCE_DIGITS),
                     "state": estimate.state.value,
                     "drop_reason": None,
-                    "posed": gives_pose(estimate.state, fix_accepted is True),
+                    "posed": gives_pose(estimate.state),
                     "overlap": None if decided is None else decided.overlap,
                     "packet_step": None if decided is None else decided.packet_step,
                     "fix_accepted": fix_accepted,

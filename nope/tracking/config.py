@@ -33,8 +33,18 @@ class TrackerConfig:
     fix_covariance_scale: float = 1.0  # multiplies every fix's covariance (1: as given)
 
     # Starting and confirming
-    confirm_fixes: int = 3  # consistent fixes that confirm a tentative track
-    confirm_inliers: int = 8  # ... or one fix with at least this many inliers
+    # Consistent fixes that confirm a tentative track, or one fix with this many inliers.
+    # Look-alike alignments repeat over a few frames (parked cars in a row), so three
+    # fixes confirm too easily. Chosen with only confirmed tracks giving poses, on the 300
+    # training tracks of tracks8080 and a validation set of 300 tracks of seed 4242 (never
+    # the test splits the docs report); false-track rate, overlap accuracy and pose
+    # availability, train / validation:
+    #   3 fixes or 8 inliers, sigma 5 m:  1.21 / 2.80 %, 0.870 / 0.883, 0.955 / 0.932
+    #   4 fixes or 8 inliers, sigma 3 m:  0.08 / 1.16 %, 0.862 / 0.875, 0.975 / 0.952
+    #   5 fixes or 8 inliers, sigma 3 m:  0.04 / 0.37 %, 0.858 / 0.874, 0.978 / 0.963
+    #   5 fixes or 12 inliers, sigma 3 m: 0.00 / 0.21 %, 0.856 / 0.874, 0.980 / 0.968
+    confirm_fixes: int = 5
+    confirm_inliers: int = 12
     tentative_timeout_s: float = 1.0  # a tentative track without a new fix for this long ends
     # A track that rejects this many fixes in a row, with none accepted between, was wrong
     # (or the teammate jumped): it ends and the latest fix starts a new one.
@@ -43,10 +53,9 @@ class TrackerConfig:
     # Coasting and dropping
     coast_after_s: float = 0.25  # a confirmed track without an accepted fix this long coasts
     max_packet_gap_s: float = 1.5  # a track without a packet for this long ends (silent)
-    # ... or whose position sigma (largest axis) exceeds this. 5 m, chosen on 100 training
-    # tracks (seed 8080): pose availability 0.764 at 2 m, 0.788 at 5 and 10 m, false-track
-    # rate 0.43 % and 0.54 %.
-    max_position_sigma_m: float = 5.0
+    # ... or whose position sigma (largest axis) exceeds this: 3 m (above; with 5 fixes,
+    # 2 m gave the same false-track rate on validation and lower overlap accuracy).
+    max_position_sigma_m: float = 3.0
     max_yaw_sigma_deg: float = 15.0  # ... or whose yaw sigma exceeds this
 
     # Odometry: what the tracker assumes of every vehicle's odometer (the world's model),

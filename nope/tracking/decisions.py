@@ -9,8 +9,11 @@ The single-frame method (nope.predict) decides from the pair alone. With a track
   a correspondence the prior allows (`gate_correspondences`) with a match probability of
   at least `guided_min_probability` confirms overlap, so that a single shared object can,
   while look-alikes far from the prediction are refused by the gate;
-- the pose is the track's, at every frame of a confident track (overlap or not), and the
-  fix's own at a frame whose fix started or refreshed a tentative track.
+- the pose is the track's, at every frame of a confident (confirmed or coasting) track,
+  overlap or not. A tentative track gives none: it is one or two fixes that may still be
+  a look-alike's, so the ego does not yet stand behind it (on 100 training tracks of
+  tracks8080, giving a tentative track's pose too made pose availability 0.788 instead of
+  0.970: a look-alike's early fix started the count, and its poses were wrong).
 
 `TrackedEgo.decide` is the one place this happens, for `v2x evaluate --sequences` and for
 the emulator's ego alike.
@@ -61,11 +64,10 @@ class FrameDecision:
     estimate: TrackEstimate | None  # the track after this frame
 
 
-def gives_pose(state: TrackState, fix_accepted: bool) -> bool:
-    """Does the tracked method give a pose at this frame? A confirmed or coasting track
-    does; so does any track whose fix of this frame was accepted (it started or refreshed
-    a tentative one)."""
-    return state in CONFIDENT or fix_accepted
+def gives_pose(state: TrackState) -> bool:
+    """Does the tracked method give a pose at this frame? Only a confirmed or coasting
+    track does."""
+    return state in CONFIDENT
 
 
 def matcher_fix(
@@ -152,8 +154,7 @@ class TrackedEgo:
             overlap = guided
         estimate = self.tracker.estimate(teammate, step)
         pose, confident = None, False
-        accepted = fix is not None and outcome in ACCEPTED
-        if estimate is not None and gives_pose(estimate.state, accepted):
+        if estimate is not None and gives_pose(estimate.state):
             pose, confident = pose_from_se2(estimate.pose), estimate.confident
         return FrameDecision(overlap, pose, confident, outcome, guided, estimate)
 

@@ -13,11 +13,10 @@ frames:
   after its first fix, its first step with a pose, that have a pose within 2 m and
   5 deg), the PE/RE medians over the steps with a pose, and the false-track rate (a
   confident pose more than 5 m off). A step has a pose when the ego gives one
-  (the track event's `posed`: a confirmed or coasting track, or a tentative one whose fix
-  was accepted at that step).
+  (the track event's `posed`: a confirmed or coasting track).
 
 pose_availability counts the teammates that overlapped the ego at least once (truth, over
-the scored pairs): the issue's bar is that each of them keeps a pose for 90 % of the rest
+the scored pairs): the target is that each of them keeps a pose for 90 % of the rest
 of the run. Every tracked teammate is in `per_teammate`, keyed "<ego>/<teammate>".
 """
 
