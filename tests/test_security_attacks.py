@@ -21,14 +21,8 @@ from pathlib import Path
 import pytest
 
 from bench.attacks import ATTACK_SEQ0, FORGED_AS, INSIDER, Phase
-from bench.security import (
-    Scenario,
-    analyse,
-    attribute_pairs,
-    classify_arrivals,
-    key_store_vehicles,
-    run_scenario,
-)
+from bench.security_analysis import analyse, attribute_pairs, classify_arrivals
+from bench.security_runs import Scenario, key_store_vehicles, run_scenario
 from codec.envelope import REASONS
 
 VEHICLES = 4  # 0..3 run; vehicle 3 is a real teammate the insider impersonates

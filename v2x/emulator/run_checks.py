@@ -14,6 +14,7 @@ that the report (v2x.emulator.report) collected: nothing here reads a log or a c
 
 from __future__ import annotations
 
+import math
 import signal
 from collections import deque
 from collections.abc import Mapping
@@ -191,7 +192,11 @@ def max_window_bytes(times: list[float], sizes: list[int], window: float) -> int
     return busiest_window(times, sizes, window)[0]
 
 
-def lag_spread(deliveries: Mapping[str, list[tuple[float, int]]], samples: list[Sample]) -> float:
+def lag_spread(
+    deliveries: Mapping[str, list[tuple[float, int]]],
+    samples: list[Sample],
+    since: float = -math.inf,
+) -> float:
     """Largest minus smallest (arrival at an ego - delivery by the radio model), in seconds.
 
     deliveries: per sender, the model's (delivery time, bytes) in the channel's order;
@@ -199,6 +204,7 @@ def lag_spread(deliveries: Mapping[str, list[tuple[float, int]]], samples: list[
     delivery not yet paired of the same sender and size before it (Zenoh keeps a key's
     packets in order): a packet that never crossed the channel (put on rx/ directly) pairs
     with nothing, and cannot stretch the spread and so hide itself in the allowance.
+    Only the lags of samples from run time `since` on count (all are paired).
     """
     waiting: dict[tuple[str, int], deque[float]] = {}
     for sender, delivered in deliveries.items():
@@ -208,7 +214,9 @@ def lag_spread(deliveries: Mapping[str, list[tuple[float, int]]], samples: list[
     for sample in sorted(samples, key=lambda x: x.t):
         queue = waiting.get((sample.sender, sample.bytes))
         if queue and queue[0] <= sample.t:
-            lags.append(sample.t - queue.popleft())
+            lag = sample.t - queue.popleft()
+            if sample.t >= since:
+                lags.append(lag)
     return max(lags) - min(lags) if lags else 0.0
 
 
