@@ -1,7 +1,12 @@
 """The ego process: receives teammates' packets from the channel, runs NOPE, scores it.
 
-    v2x/<run>/rx/** --decode--> pair with the ego's own observation at the capture step
+    v2x/<run>/rx/** --verify (secured runs)--> decode
+                    --> pair with the ego's own observation at the capture step
                     --NOPE (inference worker, batched)--> score against ground truth --> log
+
+In a secured run (the default) every arrival is first opened by a codec.envelope.Verifier
+under the run's CA: a packet that fails (its reason: codec.envelope.REASONS) is counted and
+logged as "rejected", and never decoded or scored.
 
 The ego is connected vehicle k. It steps its own copy of the world in lockstep with real
 time (the vehicles' schedule) and keeps, for the last `history_steps` steps, its own
@@ -62,7 +67,6 @@ from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
 from v2x.ego_tracking import EgoTracking
-from v2x.identity import KeyStore
 from v2x.inference_worker import BatchResult, InferenceWorker, PairResult, WorkerError
 from v2x.runtime import (
     Control,
@@ -76,7 +80,7 @@ from v2x.runtime import (
     wait_for_go,
 )
 from v2x.transport import alive_all, open_session, rx_all, vehicle_of
-from v2x.trust import Rejections, verifier_for
+from v2x.trust import Rejections, credentials_for, verifier_for
 from v2x.world import Observation, World, WorldConfig
 
 WORKER_START_TIMEOUT_S = 120.0  # loading torch and the model, on a busy machine
@@ -552,7 +556,7 @@ def run_ego(config: EgoConfig, control: Control) -> None:
         )
         credentials = None
         if config.keys is not None:
-            credentials = KeyStore(config.keys).credentials(ego_name(config.vehicle))
+            credentials = credentials_for(config.keys, ego_name(config.vehicle))
         session = open_session("client", connect=config.connect, credentials=credentials)
     except Exception as error:  # noqa: BLE001 - reported to the orchestrator, then exit
         message = f"{type(error).__name__}: {error}"

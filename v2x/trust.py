@@ -13,7 +13,7 @@ from pathlib import Path
 
 from codec.envelope import Signer, Verifier, VerifierConfig
 from codec.principals import vehicle_name
-from v2x.identity import KeyStore
+from v2x.identity import Credentials, KeyStore
 
 CERTIFICATE_PERIOD_S = 1.0  # the full certificate about once a second (IEEE 1609.2 practice)
 
@@ -23,6 +23,11 @@ def signer_for(keys: str | Path, vehicle: int) -> Signer:
     store = KeyStore(keys)
     name = vehicle_name(vehicle)
     return Signer(store.load_private_key(name), store.certificate_der(name), CERTIFICATE_PERIOD_S)
+
+
+def credentials_for(keys: str | Path, name: str) -> Credentials:
+    """The Zenoh TLS credentials of principal `name` (codec.principals) in the key store."""
+    return KeyStore(keys).credentials(name)
 
 
 def verifier_for(keys: str | Path, config: VerifierConfig | None = None) -> Verifier:

@@ -1,7 +1,7 @@
 """A vehicle process of the emulator: its own copy of the world, observed and sent at 10 Hz.
 
     World(config, seed) --step--> observe(vehicle), odometry(vehicle)
-        --codec.encode(budget)--> put on
+        --codec.encode(budget - envelope)--> sign (secured runs: v2x.trust) --> put on
     v2x/<run>/tx/<vehicle>  (and a liveliness token v2x/<run>/alive/<vehicle> while it runs)
 
 Timing. Step s of the world is captured at run time s / hz exactly (`v2x.runtime.capture_ns`
@@ -26,7 +26,6 @@ import zenoh
 import codec
 from codec.envelope import Signer
 from codec.principals import vehicle_name
-from v2x.identity import KeyStore
 from v2x.runtime import (
     Control,
     EventLog,
@@ -46,7 +45,7 @@ from v2x.transport import (
     tx_key,
     vehicle_of,
 )
-from v2x.trust import signer_for
+from v2x.trust import credentials_for, signer_for
 from v2x.world import World, WorldConfig
 
 
@@ -125,7 +124,7 @@ def run_vehicle(config: VehicleConfig, control: Control) -> None:
         signer = credentials = None
         if config.keys is not None:  # a secured run: TLS to the router, signed packets
             signer = signer_for(config.keys, config.vehicle)
-            credentials = KeyStore(config.keys).credentials(vehicle_name(config.vehicle))
+            credentials = credentials_for(config.keys, vehicle_name(config.vehicle))
         session = open_session("client", connect=config.connect, credentials=credentials)
     except Exception as error:  # noqa: BLE001 - reported to the orchestrator, then exit
         message = f"{type(error).__name__}: {error}"

@@ -26,9 +26,9 @@ class Secured:
     channel_verifies: bool = False
 
     def credentials(self, name: str) -> Any:
-        from v2x.identity import KeyStore
+        from v2x.trust import credentials_for
 
-        return KeyStore(self.keys).credentials(name)
+        return credentials_for(self.keys, name)
 
 
 @dataclass
