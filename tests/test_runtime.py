@@ -64,10 +64,11 @@ def test_the_inference_worker_passes_its_start_up_news_on():
     from v2x.inference_worker import COMPILING, InferenceWorker, WorkerError
 
     worker = InferenceWorker.__new__(InferenceWorker)  # no process: only the start-up talk
-    worker.results = FakeResults([("status", COMPILING), ("ready", 384, 40, 1.5)])
+    worker.results = FakeResults([("status", COMPILING), ("ready", 384, 40, 1.5, 0.004)])
     news: list[str] = []
     worker.wait_ready(1.0, on_status=news.append)
     assert news == [COMPILING] and (worker.input_dim, worker.max_nodes) == (384, 40)
+    assert worker.pair_s == 0.004  # the warm batch's cost per pair, for the first batches
     worker.results = FakeResults([("status", COMPILING), ("error", "no model")])
     with pytest.raises(WorkerError, match="^no model$"):
         worker.wait_ready(1.0)

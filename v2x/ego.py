@@ -233,7 +233,8 @@ class Ego:
         self.history: OrderedDict[int, tuple[Observation, World]] = OrderedDict()
         self.waiting: dict[int, Waiting] = {}  # teammate -> its newest unscored packet
         self.out: Batch | None = None  # the batch at the worker
-        self.pair_cost_s = 0.02  # seconds per pair at the worker; measured from the first batch
+        # Seconds per pair at the worker: first from its warm-up batch, then from every batch.
+        self.pair_cost_s = worker.pair_s
         self.stats = EgoStats()
         self.clock: RunClock | None = None
 
@@ -574,7 +575,13 @@ def run_ego(config: EgoConfig, control: Control) -> None:
         watcher = session.liveliness().declare_subscriber(
             alive_all(config.run), ego.on_liveliness, history=True
         )
-        log.event("ego_start", ego=config.vehicle, pid=os.getpid(), hz=world.config.hz)
+        log.event(
+            "ego_start",
+            ego=config.vehicle,
+            pid=os.getpid(),
+            hz=world.config.hz,
+            warm_pair_ms=1e3 * worker.pair_s,
+        )
         control.report("ready", log.proc)
         clock = wait_for_go(control, parent, log)
         if clock is not None:

@@ -26,6 +26,7 @@ from v2x.runtime import child_setup, parent_alive
 
 # What the start-up line says while the worker compiles the matcher (docs/emulator.md).
 COMPILING = "compiling the geometric matcher (once after an install, about 30 s)"
+WARM_PAIRS = 8  # pairs of the timed warm-up batch
 
 
 class WorkerError(RuntimeError):
@@ -107,6 +108,7 @@ class InferenceWorker:
         self.sender.start()
         self.input_dim = self.max_nodes = 0
         self.cpu_at_ready = self.cpu_at_stop = 0.0
+        self.pair_s = 0.02  # seconds per pair of a warm batch, measured before the run
 
     def _send_loop(self) -> None:
         while True:
@@ -135,7 +137,7 @@ class InferenceWorker:
                 break
             if on_status is not None:
                 on_status(message[1])
-        _, self.input_dim, self.max_nodes, self.cpu_at_ready = message
+        _, self.input_dim, self.max_nodes, self.cpu_at_ready, self.pair_s = message
 
     def submit(self, egos: list[ObservationGraph], mates: list[ObservationGraph]) -> None:
         if self.send_error is not None:
@@ -207,9 +209,13 @@ def inference_main(
         if cached_on_disk() is False:
             results.send(("status", COMPILING))
         # torch's first call initializes for up to seconds, and the geometric matcher's
-        # first call loads or compiles its kernels: do it before the run starts.
+        # first call loads or compiles its kernels: do it before the run starts. A second,
+        # warm batch gives the ego a first cost per pair to size its batches by.
         predict_batch([warmup], [warmup])
-        results.send(("ready", model.conf.input_dim, max_nodes, time.process_time()))
+        began = time.perf_counter()
+        predict_batch([warmup] * WARM_PAIRS, [warmup] * WARM_PAIRS)
+        pair_s = (time.perf_counter() - began) / WARM_PAIRS
+        results.send(("ready", model.conf.input_dim, max_nodes, time.process_time(), pair_s))
     except Exception as error:  # noqa: BLE001 - reported to the ego, then exit
         results.send(("error", f"{type(error).__name__}: {error}"))
         return
