@@ -129,7 +129,7 @@ def open_session(
             raise
         # Zenoh says only "Timeout!"; the usual causes of a refused TLS link are these.
         raise ConnectionError(
-            f"{zenoh_error_text(error)}: no TLS session with {', '.join(connect)} as "
+            f"{zenoh_error_text(error)}: no TLS link to {', '.join(connect)} as "
             f"{credentials.name}. The router's certificate must name that address "
             "(v2x keys --host ADDRESS), and both ends need the same run's key store"
         ) from None
