@@ -16,7 +16,7 @@ latency p50/p95/p99, rejected; the intruder's attempts and outcomes; the machine
 before and after; the exact commands), DIR/multihost.png, and every host's files under
 DIR/multihost-run/. Default 20 s with 3 + 3 vehicles; --quick 8 s with 2 + 2. Skips
 (exit 0, with the reason) where namespaces are unavailable; exit 1 when the run shows a
-problem (v2x.multihost.problems), which it prints.
+problem (v2x.multihost_analysis.problems), which it prints.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from v2x.multihost import RecipeConfig, problems, run_recipe, unavailable_reason
+from v2x.multihost import RecipeConfig, run_recipe, unavailable_reason
+from v2x.multihost_analysis import problems
 
 # One meaning per colour (Okabe-Ito): three for the counts, one per vehicle host.
 COLOURS = {

@@ -19,10 +19,10 @@ from v2x.multihost import (
     MultiHostLab,
     RecipeConfig,
     existing_namespaces,
-    problems,
     run_recipe,
     unavailable_reason,
 )
+from v2x.multihost_analysis import problems
 
 REASON = unavailable_reason()
 

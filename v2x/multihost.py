@@ -38,8 +38,9 @@ and atexit) kills the processes the lab started, by their process groups, then a
 left in its namespaces, then deletes the namespaces with their veths; a lab killed with
 SIGKILL leaves empty namespaces, which the next lab's setup deletes. Every wait is bounded.
 
-run_recipe() runs it all and returns analyse()'s figures; problems() lists what a healthy
-secured run would not show. tests/test_multihost.py and bench/multihost.py use them.
+run_recipe() runs it all and returns the figures of v2x.multihost_analysis.analyse();
+problems() there lists what a healthy secured run would not show; the intruder's code is
+v2x.multihost_intruder. tests/test_multihost.py and bench/multihost.py use them.
 """
 
 from __future__ import annotations
@@ -50,7 +51,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import secrets
 import shlex
 import shutil
@@ -58,37 +58,32 @@ import signal
 import subprocess
 import sys
 import time
-from collections import Counter, defaultdict
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from v2x.multihost_intruder import INTRUDER_TOKEN, INTRUDER_VEHICLE, intruder_main
 from v2x.netns import _run, existing_namespaces, unavailable_reason
 
 PREFIX = "v2xmh"
 SUBNET = "10.214"  # link k: 10.214.k.0/30, router side .1, host side .2
 PORT = 7447
 HOSTS = ("hostb", "hostc", "hostd", "intruder")
-INTRUDER_VEHICLE = 7  # the intruder puts on tx/7 ...
-INTRUDER_TOKEN = 9  # ... and declares alive/9: neither is in the run
-INTRUDER_PAYLOAD = b"\x00intruder: not a packet of this run" * 8
 # Zenoh's log filter for the router: every access-control decision (trace), TLS and TCP
 # link failures (warn).
 ROUTER_LOG = "error,zenoh::net::routing::interceptor::access_control=trace,zenoh_link_tls=warn"
-_ANSI = re.compile(r"\x1b\[[0-9;]*m")  # Zenoh colours its log even into a file
 ROUTER_READY_S = 30.0  # `v2x router` must say it listens within this
 SHUTDOWN_S = 10.0  # a process asked to stop gets this long before SIGKILL
 PROJECT = Path(__file__).resolve().parents[1]
-
 __all__ = [
     "HOSTS",
+    "INTRUDER_TOKEN",
+    "INTRUDER_VEHICLE",
     "HostSpec",
     "MultiHostLab",
     "RecipeConfig",
-    "analyse",
     "existing_namespaces",
-    "problems",
     "run_recipe",
     "unavailable_reason",
 ]
@@ -305,9 +300,6 @@ def remove_stale_labs() -> list[str]:
     return removed
 
 
-# ------------------------------------------------------------------ the recipe
-
-
 def _python(*args: str) -> list[str]:
     return [sys.executable, "-m", *args]
 
@@ -477,514 +469,11 @@ def _run_in(
     info["router_log"] = str(router_log)
     info["wall_s"] = time.monotonic() - started_s
     (work / "multihost-info.json").write_text(json.dumps(info, indent=2))  # analyse() again
+    from v2x.multihost_analysis import analyse  # it reads this module's HostSpec
+
     result = analyse(work, info)
     (work / "multihost-run.json").write_text(json.dumps(result, indent=2))
     return result
-
-
-# ------------------------------------------------------------------ the figures
-
-
-def load_events(path: Path) -> list[dict[str, Any]]:
-    """A host's merged event log (`--events`); [] when it is missing."""
-    if not path.exists():
-        return []
-    events = []
-    for line in path.read_text(errors="replace").splitlines():
-        with contextlib.suppress(json.JSONDecodeError):
-            events.append(json.loads(line))
-    return events
-
-
-def percentiles_ms(seconds: Sequence[float]) -> dict[str, float | None]:
-    import numpy as np
-
-    if not seconds:
-        return {"p50": None, "p95": None, "p99": None, "max": None, "count": 0}
-    v = np.asarray(seconds) * 1e3
-    p50, p95, p99 = np.percentile(v, [50, 95, 99])
-    return {"p50": float(p50), "p95": float(p95), "p99": float(p99), "max": float(v.max()),
-            "count": int(v.size)}  # fmt: skip
-
-
-def analyse(work: Path, info: dict[str, Any]) -> dict[str, Any]:
-    """The run's figures from the hosts' reports and event logs (the events, rather than
-    each host's report, say which vehicle every packet came from on every host)."""
-    host_of = {  # vehicle -> the host it ran on
-        str(v): name for name, h in info["hosts"].items() for v in HostSpec(**_spec(h)).vehicle_ids
-    }
-    run_vehicles = set(host_of)
-    sent: Counter[str] = Counter()
-    offered: Counter[str] = Counter()
-    delivered: Counter[str] = Counter()
-    dropped: Counter[str] = Counter()
-    verified: Counter[str] = Counter()  # an ego's arrivals: every check passed
-    rejected: Counter[str] = Counter()  # sender -> refused by the ego's checks
-    rejected_reasons: Counter[str] = Counter()
-    decode_errors: Counter[str] = Counter()
-    pairs: Counter[str] = Counter()  # mate -> scored pairs
-    latency: dict[str, list[float]] = defaultdict(list)  # sender -> capture to arrival, s
-    joined: set[str] = set()
-    ego_stop: dict[str, Any] = {}
-    hosts_out: dict[str, Any] = {}
-    for name, host in info["hosts"].items():
-        directory = work / name
-        events = load_events(directory / "events.jsonl")
-        report = None
-        if (directory / "report.json").exists():
-            with contextlib.suppress(json.JSONDecodeError):
-                report = json.loads((directory / "report.json").read_text())
-        go = next((e for e in events if e.get("event") == "go"), None)
-        errors = (report or {}).get("run", {}).get("errors", [])
-        lateness: list[float] = []
-        for e in events:
-            kind = e.get("event")
-            if kind == "sent":
-                sent[str(e["vehicle"])] += 1
-                lateness.append(e["lateness_s"])
-            elif e.get("proc") == "channel" and kind in ("offered", "delivered", "dropped"):
-                {"offered": offered, "delivered": delivered, "dropped": dropped}[kind][
-                    str(e["sender"])
-                ] += 1
-            elif kind == "arrival":
-                verified[str(e["sender"])] += 1
-                latency[str(e["sender"])].append(e["t_arrival"] - e["capture"])
-            elif kind == "rejected" and e.get("proc", "").startswith("ego"):
-                rejected[str(e["sender"])] += 1
-                rejected_reasons[e.get("reason", "?")] += 1
-            elif kind == "decode_error":
-                decode_errors[str(e.get("sender"))] += 1
-            elif kind == "pair":
-                pairs[str(e["mate"])] += 1
-            elif kind == "join":
-                joined.add(str(e["vehicle"]))
-            elif kind == "ego_stop":
-                ego_stop = e
-        hosts_out[name] = {
-            **host,
-            "exit": info.get("exit", {}).get(name),
-            # The orchestrator's "go" comes when all its processes are ready: before the
-            # epoch (a negative run time) unless the host was late for the start.
-            "ready_before_epoch_s": None if go is None else -go["t"],
-            "run_errors": errors,
-            "security": (report or {}).get("security"),
-            # Names that are not the run's vehicles, seen on a key or a token (its report).
-            "unknown_names": (report or {}).get("membership", {}).get("unknown", {}),
-            "cpu_s": (report or {}).get("cpu_s"),
-            "vehicle_lateness_ms": percentiles_ms(lateness) if lateness else None,
-            "report": str(directory / "report.json") if report is not None else None,
-        }
-    vehicles = {}
-    for v in sorted(run_vehicles, key=int):
-        vehicles[v] = {
-            "host": host_of[v],
-            "sent": sent[v],
-            "offered": offered[v],
-            "delivered": delivered[v],
-            "dropped": dropped[v],
-            "received": verified[v] + rejected[v] + decode_errors[v],  # at the ego
-            "verified": verified[v],
-            "rejected": rejected[v],
-            "pairs": pairs[v],
-            "latency_ms": percentiles_ms(latency[v]),
-        }
-    for name, host in hosts_out.items():
-        mine = [v for v in vehicles if vehicles[v]["host"] == name]
-        if mine:
-            for key in (
-                "sent",
-                "offered",
-                "delivered",
-                "received",
-                "verified",
-                "rejected",
-                "pairs",
-            ):
-                host[key] = sum(vehicles[v][key] for v in mine)
-            host["latency_ms"] = percentiles_ms([x for v in mine for x in latency[v]])
-    ego_host = next(n for n, h in info["hosts"].items() if h["spec"]["egos"])
-    security = hosts_out[ego_host]["security"]
-    if security is None and ego_stop:  # a report without its security section (yet)
-        security = {
-            "mode": "secure",
-            "verified": ego_stop.get("verified"),
-            "rejected": ego_stop.get("rejected", {}),
-            "rejected_total": sum((ego_stop.get("rejected") or {}).values()),
-            "source": "ego_stop",
-        }
-    strangers = lambda counter: {k: n for k, n in counter.items() if k not in run_vehicles}  # noqa: E731
-    intruder = None
-    intruder_path = work / "intruder" / "intruder.json"
-    if intruder_path.exists():
-        intruder = json.loads(intruder_path.read_text())
-    elif info["config"].get("intruder"):
-        intruder = {"error": "the intruder wrote no result", "attempts": []}
-    if intruder is not None:
-        intruder["exit"] = info.get("exit", {}).get("intruder")
-        # What reached the run from outside it, seen by the run's own processes.
-        intruder["at_the_run"] = {
-            "offered_by_strangers": strangers(offered),  # tx/<not the run's> at the channel
-            "verified_from_strangers": strangers(verified),
-            "rejected_at_the_ego": dict(rejected),
-            "decode_errors_at_the_ego": dict(decode_errors),
-            "joined_strangers": sorted(joined - run_vehicles - {"channel"}),
-            "unknown_in_reports": {
-                name: h["unknown_names"] for name, h in hosts_out.items() if h["unknown_names"]
-            },
-            # rx/0 injected past the channel would make ego 0 get more of vehicle 0 than
-            # the channel delivered.
-            "own_beyond_delivered": max(0, verified["0"] - delivered["0"]),
-        }
-    return {
-        "run": info["run"],
-        "epoch": info.get("epoch"),
-        "config": info["config"],
-        "extra": info.get("extra", []),
-        "commands": info.get("commands", {}),
-        "namespaces": info.get("namespaces", {}),
-        "addresses": info.get("addresses", {}),
-        "wall_s": info.get("wall_s"),
-        "router": {
-            "exit": info.get("exit", {}).get("router"),
-            "log": info.get("router_log"),
-            **router_evidence(
-                Path(info["router_log"]) if info["config"].get("router_log") else None, intruder
-            ),
-        },  # fmt: skip
-        "hosts": hosts_out,
-        "vehicles": vehicles,
-        "ego": {
-            "host": ego_host,
-            "security": security,
-            "pairs": sum(pairs.values()),
-            "pairs_by_host": dict(_by_host(pairs, host_of)),
-            "joined": sorted(joined, key=lambda x: (not x.isdigit(), x)),
-            "decode_errors": sum(decode_errors.values()),
-            "rejected_reasons": dict(rejected_reasons),
-            "latency_ms": percentiles_ms([x for s in latency.values() for x in s]),
-        },
-        "intruder": intruder,
-        # Every packet's capture to arrival at the ego, by the host of its vehicle.
-        "latency_samples_ms": {
-            name: [
-                round(1e3 * x, 2)
-                for v in sorted(latency)
-                if host_of.get(v) == name
-                for x in latency[v]
-            ]
-            for name in hosts_out
-            if info["hosts"][name]["spec"]["vehicles"]
-        },  # fmt: skip
-    }
-
-
-_ACL = re.compile(r"^(\S+) on .*?CertCommonName\(([^)]*)\).* is (unauthorized|authorized) to (.+)$")
-
-
-def router_evidence(log: Path | None, intruder: dict[str, Any] | None) -> dict[str, Any]:
-    """From the router's Zenoh log (when it was on): its TLS and TCP link failures, each
-    with how often, and its access control's decisions on what the intruder's opened
-    session attacked (told apart by that session's Zenoh id, since the run's own vehicle
-    holds a certificate of the same name): "denied" when every decision refused it."""
-    if log is None or not log.exists():
-        return {}
-    attacks: dict[str, tuple[str, ...]] = {}  # attack -> the ACL's message names for it
-    zids = set()
-    for a in (intruder or {}).get("attempts", []):
-        if a.get("zid"):
-            zids.add(a["zid"])
-            for key in a.get("put_keys", []):
-                attacks[f"put {key}"] = (f"Put (ingress) on {key}",)
-            if a.get("token"):
-                attacks[f"liveliness token {a['token']}"] = (
-                    f"Liveliness Token (ingress) on {a['token']}",
-                    f"Declare/Undeclare Liveliness Token (ingress) on {a['token']}",
-                )
-            if a.get("subscribed"):
-                attacks[f"subscribe {a['subscribed']}"] = (
-                    f"Declare Subscriber (ingress) on {a['subscribed']}",
-                )
-    windows = [
-        (a["wall_start"], a["wall_end"], a["name"])
-        for a in (intruder or {}).get("attempts", [])
-        if "wall_start" in a
-    ]
-    # Each failed link, with who was trying then: an intruder's attempt, or none.
-    link_failures: dict[str, Counter[str]] = defaultdict(Counter)
-    decisions: dict[str, set[str]] = defaultdict(set)
-    lines = 0
-    for line in _ANSI.sub("", log.read_text(errors="replace")).splitlines():
-        lines += 1
-        if " WARN " in line and "zenoh_link_" in line:
-            when = _wall(line.split(" ", 1)[0])
-            during = next((n for lo, hi, n in windows if when and lo <= when <= hi), "none")
-            link_failures[during][line.split(": ", 1)[-1].split(". Hint:")[0]] += 1
-            continue
-        _, found, decision = line.partition("access_control: ")
-        match = _ACL.match(decision.removeprefix("Using cached result: ")) if found else None
-        if match and match.group(1) in zids:
-            for attack, messages in attacks.items():
-                if match.group(4) in messages:
-                    decisions[attack].add(match.group(3))
-    verdicts = {
-        attack: "denied" if decisions[attack] == {"unauthorized"}
-        else "allowed" if "authorized" in decisions[attack]
-        else "no decision logged"
-        for attack in attacks
-    }  # fmt: skip
-    return {
-        "log_lines": lines,
-        # attempt (or "none": no intruder attempt was under way) -> {message: count}
-        "link_failures": {k: dict(v) for k, v in link_failures.items()},
-        "acl_on_intruder": verdicts,
-    }
-
-
-def _wall(stamp: str) -> float | None:
-    """A Zenoh log line's UTC timestamp (2026-12-18T02:09:14.452233Z) as Unix seconds."""
-    import datetime
-
-    try:
-        return datetime.datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
-    except ValueError:
-        return None
-
-
-def _by_host(counter: Counter[str], host_of: dict[str, str]) -> Counter[str]:
-    out: Counter[str] = Counter()
-    for key, n in counter.items():
-        out[host_of.get(key, f"not the run's ({key})")] += n
-    return out
-
-
-def _spec(host: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in host["spec"].items() if k != "role"}
-
-
-def problems(result: dict[str, Any]) -> list[str]:
-    """Everything a healthy secured multi-host run with a refused intruder would not show."""
-    found = []
-    for name, host in result["hosts"].items():
-        if host["exit"] != 0:
-            found.append(f"{name} exited with status {host['exit']}")
-        ahead = host["ready_before_epoch_s"]
-        if ahead is None or ahead <= 0:
-            found.append(f"{name} was not ready before the epoch (ahead by {ahead} s)")
-        if host["run_errors"]:
-            found.append(f"{name} reports run errors: {host['run_errors']}")
-    if result["router"]["exit"] not in (0, None):
-        found.append(f"the router exited with status {result['router']['exit']}")
-    pairs_by_host = result["ego"]["pairs_by_host"]
-    for name, host in result["hosts"].items():
-        if host["spec"]["vehicles"] and not pairs_by_host.get(name):
-            found.append(f"the ego scored no pair with a vehicle of {name}")
-    security = result["ego"]["security"] or {}
-    if not security.get("verified"):
-        found.append(f"the ego verified no packet ({security})")
-    rejected = security.get("rejected")
-    total = sum(rejected.values()) if isinstance(rejected, dict) else rejected
-    if total or result["ego"]["decode_errors"]:
-        found.append(f"the ego rejected {total} and could not decode "
-                     f"{result['ego']['decode_errors']} packets")  # fmt: skip
-    for v, f in result["vehicles"].items():
-        if not f["sent"]:
-            found.append(f"vehicle {v} sent nothing")
-        for key in ("offered", "delivered", "verified"):
-            if f[key] != f["sent"]:
-                found.append(f"vehicle {v}: sent {f['sent']} but {key} {f[key]}")
-    intruder = result["intruder"]
-    if intruder is not None:
-        if intruder.get("error") or intruder.get("exit") != 0:
-            found.append(
-                f"the intruder failed: {intruder.get('error')} (exit {intruder.get('exit')})"
-            )
-        failures = result["router"].get("link_failures")
-        for attempt in intruder.get("attempts", []):
-            if attempt["expect"] != attempt["outcome"]:
-                found.append(f"intruder {attempt['name']}: {attempt['outcome']}")
-            if attempt["outcome"] == "refused" and failures is not None:
-                # Refused by the router, not lost on the way: it logged the failed link.
-                if not failures.get(attempt["name"]):
-                    found.append(f"intruder {attempt['name']}: the router logged no failure")
-            if attempt.get("data_samples"):
-                found.append(f"intruder {attempt['name']}: got {attempt['data_samples']} samples")
-        at_run = intruder.get("at_the_run", {})
-        for key, value in at_run.items():
-            if value:
-                found.append(f"intruder: {key} = {value}")
-        for forged in (str(INTRUDER_VEHICLE), str(INTRUDER_TOKEN)):
-            if forged in result["ego"]["joined"]:
-                found.append(f"vehicle {forged} joined the run")
-        for attack, verdict in result["router"].get("acl_on_intruder", {}).items():
-            if verdict != "denied":
-                found.append(f"the router's ACL on the intruder's {attack}: {verdict}")
-    return found
-
-
-# ------------------------------------------------------------------ the intruder
-
-
-def _attempt(
-    name: str,
-    expect: str,
-    what: str,
-    make_config: Callable[[], Any],
-    run: str,
-    timeout_ms: int,
-    window_s: float,
-    log: Path,
-) -> dict[str, Any]:
-    """Open a client session; if it opens, attack for `window_s` and listen. A refusal
-    comes with Zenoh's reasons for each failed try, from its log (in `log`)."""
-    import zenoh
-
-    from v2x.transport import alive_all, alive_key, rx_key, tx_key, zenoh_error_text
-
-    out: dict[str, Any] = {"name": name, "expect": expect, "what": what}
-    try:
-        config = make_config()
-    except ValueError as error:  # our own code refused to build it
-        return {**out, "outcome": "refused", "error": f"config: {error}", "open_s": 0.0}
-    config.insert_json5("connect/timeout_ms", str(timeout_ms))
-    started = time.monotonic()
-    try:
-        with _zenoh_log(log) as why:
-            session = zenoh.open(config)
-    except zenoh.ZError as error:
-        out.update(outcome="refused", error=zenoh_error_text(error), why=why)
-        out["open_s"] = time.monotonic() - started
-        return out
-    out.update(outcome="opened", open_s=time.monotonic() - started)
-    data: list[str] = []
-    tokens: list[str] = []
-    own_token = alive_key(run, str(INTRUDER_TOKEN))
-    try:
-        out["zid"] = str(session.info.zid())
-        out["routers"] = len(list(session.info.routers_zid()))
-        out["subscribed"] = f"v2x/{run}/**"
-        session.declare_subscriber(
-            out["subscribed"],
-            lambda sample: data.append(str(sample.key_expr)),
-            allowed_origin=zenoh.Locality.REMOTE,  # not its own puts
-        )
-        session.liveliness().declare_subscriber(
-            alive_all(run), lambda sample: tokens.append(str(sample.key_expr)), history=True
-        )
-        token = session.liveliness().declare_token(own_token)
-        puts = 0
-        end = time.monotonic() + window_s
-        while time.monotonic() < end and puts < 100:  # bounded either way
-            session.put(rx_key(run, "0"), INTRUDER_PAYLOAD)
-            session.put(tx_key(run, str(INTRUDER_VEHICLE)), INTRUDER_PAYLOAD)
-            puts += 2
-            time.sleep(0.2)
-        time.sleep(0.3)  # for anything the router would pass back
-        token.undeclare()
-        out.update(
-            puts=puts,
-            put_keys=[rx_key(run, "0"), tx_key(run, str(INTRUDER_VEHICLE))],
-            token=own_token,
-            data_samples=len(data),
-            data_keys=sorted(set(data)),
-            # Its own token may come back to it locally; the others are the run's.
-            tokens_seen=sorted(set(tokens) - {own_token}),
-        )
-    finally:
-        session.close()
-    return out
-
-
-@contextlib.contextmanager
-def _zenoh_log(path: Path) -> Iterator[list[str]]:
-    """Zenoh's log lines (its tracing writes to standard output) into `path` while the
-    block runs; yields the list that then gets why each connection try failed, in Zenoh's
-    words ("invalid peer certificate: BadSignature", "early eof"), each once."""
-    why: list[str] = []
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    os.dup2(fd, 1)
-    os.dup2(fd, 2)
-    os.close(fd)
-    try:
-        yield why
-    finally:
-        for target, fd in enumerate(saved, start=1):
-            os.dup2(fd, target)
-            os.close(fd)
-        for line in _ANSI.sub("", path.read_text(errors="replace")).splitlines():
-            _, found, reason = line.partition("Unable to connect to configured peer ")
-            if found:
-                reason = reason.partition("! ")[2].split(" at /")[0].strip()
-                reason = re.sub(r"(\d+\.\d+\.\d+\.\d+):\d+ =>", r"\1 =>", reason)  # client port
-                if reason and reason not in why:
-                    why.append(reason)
-
-
-def intruder_main(args: argparse.Namespace) -> int:
-    """`python -m v2x.multihost intruder`: every attempt once, inside the intruder's
-    namespace; the outcomes as JSON in --out."""
-    import dataclasses
-
-    import zenoh
-
-    from v2x.identity import KeyStore
-    from v2x.transport import session_config
-
-    stolen = KeyStore(args.stolen).credentials(args.stolen_name)
-    foreign = KeyStore(args.foreign).credentials(args.foreign_name)
-    tls, tcp = f"tls/{args.router}", f"tcp/{args.router}"
-    attempts = [
-        (
-            "stolen-vehicle-certificate",
-            "opened",
-            f"TLS with {args.stolen_name}'s certificate of the run, copied from its host: "
-            "the ACL lets it use only that vehicle's keys",
-            lambda: session_config("client", connect=[tls], credentials=stolen),
-        ),
-        (
-            "plain-tcp",
-            "refused",
-            "a plain tcp/ session without TLS on the router's TLS port",
-            lambda: session_config("client", connect=[tcp]),
-        ),
-        (
-            "other-ca",
-            "refused",
-            "TLS with a certificate of another CA, trusting only that CA",
-            lambda: session_config("client", connect=[tls], credentials=foreign),
-        ),
-        (
-            "other-ca-trusting-the-run",
-            "refused",
-            "TLS with a certificate of another CA, trusting the run's CA (so only the router "
-            "can refuse)",
-            lambda: session_config(
-                "client", connect=[tls], credentials=dataclasses.replace(foreign, ca=stolen.ca)
-            ),
-        ),
-    ]
-    # Zenoh logs why each connection try failed at debug level; nothing else is needed.
-    zenoh.init_log_from_env_or("error,zenoh::net::runtime::orchestrator=debug")
-    logs = Path(args.out).with_suffix(".zenoh")
-    logs.mkdir(exist_ok=True)
-    wait = args.at - time.time()
-    time.sleep(min(max(0.0, wait), 120.0))
-    started = time.time()
-    results = []
-    for name, expect, what, make in attempts:
-        begun = time.time()
-        result = _attempt(name, expect, what, make, args.run, args.timeout_ms, args.window,
-                          logs / f"{name}.log")  # fmt: skip
-        results.append(result | {"wall_start": begun, "wall_end": time.time()})
-    Path(args.out).write_text(
-        json.dumps({"router": args.router, "started_wall": started, "attempts": results}, indent=2)
-    )
-    for r in results:
-        why = "; ".join(r.get("why") or [])
-        print(f"{r['name']}: {r['outcome']} {why}".rstrip(), flush=True)
-    return 0
 
 
 def router_main(args: argparse.Namespace) -> int:
