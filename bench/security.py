@@ -37,10 +37,11 @@ envelope's bytes, and the share of arriving pairs the ego scores, pairs / (pairs
 pairs), with security on against `--insecure` at `--vehicles 4 --duration 20` (--quick:
 4 s). Bar: the secured share at least 99 % of the insecure one.
 
-The code: bench/attacks.py (the attacker), bench/security_runs.py (one emulation with its
-attackers), bench/security_analysis.py (what got through, and the bars),
-bench/security_cost.py (sealing, opening, bytes, the scored share) and
-bench/security_figure.py (the tables and the PNG).
+The code: bench/attack_plan.py (the attacks, the models, the phases), bench/attacks.py
+(the attacker), bench/security_runs.py (one emulation with its attackers),
+bench/security_analysis.py (what got through, and the bars), bench/security_cost.py
+(sealing, opening, bytes, the scored share) and bench/security_figure.py (the tables and
+the PNG).
 
 Writes DIR/security.json (every figure, the commands, the machine with its load before
 and after), DIR/security.png, and DIR/runs/ (each run's report, the attackers' records,
@@ -59,13 +60,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from bench.attacks import (
-    ATTACK_SEQ0,
-    ATTACKS,
-    MODELS,
-    kill_time,
-    schedule,
-)
+from bench.attack_plan import ATTACK_SEQ0, ATTACKS, MODELS, kill_time, schedule
 from bench.plots import write_json
 from bench.security_analysis import analyse, bars, per_attack, timeline
 from bench.security_cost import cost, share_runs

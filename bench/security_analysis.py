@@ -13,16 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from bench.attacks import (
+from bench.attack_plan import (
     ATTACK_SEQ0,
     EGO_FAKE_TOKENS,
     FAKE_TOKENS,
     FAKE_VEHICLE,
     INSIDER,
-    Attacker,
     Phase,
     schedule,
 )
+from bench.attacks import Attacker
 from bench.security_runs import RATE_BPS, RunResult, Scenario, key_store_vehicles
 from v2x.emulator import run_checks
 from v2x.emulator.run_checks import Sample, max_window_bytes

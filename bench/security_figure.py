@@ -7,12 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.attacks import (
-    ATTACKS,
-    INSIDER,
-    kill_time,
-    schedule,
-)
+from bench.attack_plan import ATTACKS, INSIDER, kill_time, schedule
 from bench.plots import fmt, pyplot
 
 COLOURS = {  # one colour per attacker model, in every panel

@@ -17,17 +17,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench.attacks import (
-    FLOOD_SHARE,
-    INSIDER,
-    Attacker,
-    Phase,
-    Target,
-    Team,
-    kill_channel,
-    kill_time,
-    schedule,
-)
+from bench.attack_plan import FLOOD_SHARE, INSIDER, Phase, Target, kill_channel, kill_time, schedule
+from bench.attacks import Attacker, Team
 
 RATE_BPS = 7.2e6  # the emulator's default radio
 

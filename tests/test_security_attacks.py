@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.attacks import ATTACK_SEQ0, FORGED_AS, INSIDER, Phase
+from bench.attack_plan import ATTACK_SEQ0, FORGED_AS, INSIDER, Phase
 from bench.security_analysis import analyse, attribute_pairs, classify_arrivals
 from bench.security_runs import Scenario, key_store_vehicles, run_scenario
 from codec.envelope import REASONS
