@@ -5,15 +5,17 @@ The single-frame method (nope.predict) decides from the pair alone. With a track
 - the matcher's pose, with the covariance its inliers give (`matcher_fix`), goes to the
   tracker; a fix the tracker accepts is an overlap, and a fix it rejects as inconsistent
   with a confident track is a look-alike alignment: no overlap;
-- without a fix, prior-guided matching: under the track's predicted pose and covariance,
+- without a fix, prior-guided matching: under the predicted pose and covariance of a
+  confident track, or of a tentative one with `guided_min_fixes` consistent fixes,
   a correspondence the prior allows (`gate_correspondences`) with a match probability of
   at least `guided_min_probability` confirms overlap, so that a single shared object can,
   while look-alikes far from the prediction are refused by the gate;
 - the pose is the track's, at every frame of a confident (confirmed or coasting) track,
-  overlap or not. A tentative track gives none: it is one or two fixes that may still be
-  a look-alike's, so the ego does not yet stand behind it (on 100 training tracks of
-  tracks8080, giving a tentative track's pose too made pose availability 0.788 instead of
-  0.970: a look-alike's early fix started the count, and its poses were wrong).
+  overlap or not. A tentative track gives none: its few fixes may still be a
+  look-alike's, so the ego does not yet stand behind it (on the 300 training tracks of
+  tracks8080, giving a tentative track's fix as the pose too, with the earlier rules,
+  made pose availability 0.723 instead of 0.980: a look-alike's early fix started the
+  count, and its poses were wrong).
 
 `TrackedEgo.decide` is the one place this happens, for `v2x evaluate --sequences` and for
 the emulator's ego alike.
@@ -50,6 +52,12 @@ class TrackedDecisions:
     # 0.871 at 0.3, 0.880 at 0.2, 0.891 at 0.05, the same NDA (0.981 to 0.983); below 0.05
     # the figures stay within 0.001.
     guided_min_probability: float = 0.05
+    # A tentative track with this many consistent fixes gates correspondences too, though
+    # it gives no pose yet. 3, chosen with the confirmation of TrackerConfig on the 300
+    # training tracks of tracks8080 and the validation set of seed 4242: overlap accuracy
+    # 0.865 / 0.879 (train / validation) against 0.856 / 0.874 with confident tracks only,
+    # NDA 0.978 / 0.979 against 0.981 / 0.983; at 2, 0.883 and 0.976 on validation.
+    guided_min_fixes: int = 3
 
 
 @dataclass(frozen=True)
@@ -135,8 +143,13 @@ class TrackedEgo:
     ) -> FrameDecision:
         """One frame: the pair's graphs as received, NOPE's prediction on them, and the
         teammate's odometry from its packet. The ego's odometry of `step` must be in."""
-        confident_before = self.tracker.state(teammate) in CONFIDENT
-        prior = self.tracker.predict(teammate, step, mate_odometry) if confident_before else None
+        state = self.tracker.state(teammate)
+        confident_before = state in CONFIDENT
+        gating = confident_before or (
+            state is TrackState.TENTATIVE
+            and self.tracker.accepted_fixes(teammate) >= self.decisions.guided_min_fixes
+        )
+        prior = self.tracker.predict(teammate, step, mate_odometry) if gating else None
         fix = matcher_fix(ego, mate, prediction, self.noise_conf)
         outcome = self.tracker.receive(teammate, step, odometry=mate_odometry, fix=fix)
         guided = False

@@ -47,6 +47,11 @@ class Tracker:
         track = self._tracks.get(teammate)
         return None if track is None else track.state
 
+    def accepted_fixes(self, teammate: Hashable) -> int:
+        """Fixes fused into the teammate's track since it started (0 without a track)."""
+        track = self._tracks.get(teammate)
+        return 0 if track is None else track.accepted_fixes
+
     def ego_odometry(self, odometry: Odometry) -> None:
         """The ego's own odometry reading of step odometry.step."""
         if odometry.step < 0:
