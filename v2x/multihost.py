@@ -64,7 +64,7 @@ from pathlib import Path
 from typing import Any
 
 from v2x.multihost_intruder import INTRUDER_TOKEN, INTRUDER_VEHICLE, intruder_main
-from v2x.netns import _run, existing_namespaces, unavailable_reason
+from v2x.netns import _run, add_namespace, existing_namespaces, unavailable_reason
 
 PREFIX = "v2xmh"
 SUBNET = "10.214"  # link k: 10.214.k.0/30, router side .1, host side .2
@@ -203,10 +203,7 @@ class MultiHostLab:
         atexit.register(self.teardown)
         try:
             for ns in self.namespaces:
-                _run(["ip", "netns", "add", ns])
-                self.created.append(ns)
-                _run(["ip", "-n", ns, "link", "set", "lo", "up"])
-                self.exec(ns, ["sysctl", "-qw", "net.ipv6.conf.all.disable_ipv6=1"])
+                add_namespace(ns, self.created)
             for host in self.links:
                 self._link(host)
         except BaseException:

@@ -106,6 +106,16 @@ def _run(argv: list[str]) -> str:
     return done.stdout
 
 
+def add_namespace(name: str, created: list[str]) -> None:
+    """A new namespace with its loopback up and IPv6 off, noted in `created` as soon as it
+    exists (so that a teardown deletes it even if the rest fails)."""
+    _run(["ip", "netns", "add", name])
+    created.append(name)
+    _run(["ip", "-n", name, "link", "set", "lo", "up"])
+    # No IPv6: router solicitations and the like would add traffic to the links.
+    _run(["ip", "netns", "exec", name, "sysctl", "-qw", "net.ipv6.conf.all.disable_ipv6=1"])
+
+
 def frame_sizes(size: int) -> list[int]:
     """IP payload of each frame datagram of a packet of `size` bytes: full 1400-byte frames,
     then the rest, which borrows from the frame before it when it would be too small to hold
@@ -193,11 +203,7 @@ class Lab:
         atexit.register(self.teardown)  # also when the caller forgets, or on sys.exit
         try:
             for ns in self.namespaces:
-                _run(["ip", "netns", "add", ns])
-                self.created.append(ns)
-                _run(["ip", "-n", ns, "link", "set", "lo", "up"])
-                # No IPv6: router solicitations and the like would add traffic to the links.
-                self.exec(ns, ["sysctl", "-qw", "net.ipv6.conf.all.disable_ipv6=1"])
+                add_namespace(ns, self.created)
             self.exec(self.hub, ["sysctl", "-qw", "net.ipv4.ip_forward=1"])
             self._link(self.receiver, "10.213.0", "rx")
             for k, ns in enumerate(self.vehicles, start=1):
