@@ -29,6 +29,7 @@ from v2x.commands import (
     cmd_evaluate,
     cmd_keys,
     cmd_router,
+    cmd_scenarios,
     cmd_show,
     cmd_stats,
     cmd_train,
@@ -47,6 +48,12 @@ def package_version() -> str:
         return version("nope-v2x")
     except PackageNotFoundError:  # run from a source tree that was never installed
         return "unknown (not installed)"
+
+
+WORLD_HELP = (
+    "where roads and road users come from: builtin (default), sumo:NAME (a shipped SUMO "
+    "scenario: grid, spider, random, highway) or sumo:PATH.sumocfg (your own)"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0, help="dataset seed (towns derive from it)")
     p.add_argument("--config", help="JSON file overriding the default world and sampling")
+    p.add_argument("--world", help=WORLD_HELP)
     p.add_argument(
         "--workers",
         type=positive_int,
@@ -214,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=defaults.seed, help="world seed")
     p.add_argument("--config", help="world configuration JSON (as for `v2x dataset --config`)")
+    p.add_argument("--world", help=WORLD_HELP)
     p.add_argument("--checkpoint", help="NOPE checkpoint (default: the shipped model)")
     p.add_argument(
         "--alternatives",
@@ -284,6 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keys", metavar="DIR", help="secured: mutual TLS and the run's access control")
     p.add_argument("--run", dest="run_id", type=run_id, help="the run id (needed with --keys)")
     p.set_defaults(run=cmd_router)
+
+    p = sub.add_parser("scenarios", help="generate the shipped SUMO scenarios (deterministic)")
+    p.add_argument("--out", required=True, help="directory to write them into")
+    p.set_defaults(run=cmd_scenarios)
 
     p = sub.add_parser("bench", help="run a benchmark from bench/")
     p.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")

@@ -48,6 +48,38 @@ def warn(command: str, message: str) -> None:
     print(f"v2x {command}: warning: {message}", file=sys.stderr, flush=True)
 
 
+def world_backend(world: str) -> str:
+    """`--world` checked and made canonical (v2x.world.sumo_scenario.canonical)."""
+    from v2x.world.sumo_scenario import ScenarioError, canonical
+
+    try:
+        backend = canonical(world)
+        if backend != "builtin":
+            import libsumo  # noqa: F401  (a clear error now, not in every worker later)
+    except ScenarioError as error:
+        raise CommandError(str(error)) from None
+    except ImportError:
+        raise CommandError(
+            f"--world {world}: SUMO worlds need libsumo and eclipse-sumo (pip install "
+            "'nope-v2x[sumo]')"
+        ) from None
+    return backend
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from v2x.world.sumo_scenarios import generate_all
+
+    out = Path(args.out)
+    check_directory(out, f"--out {out}")
+    try:
+        written = generate_all(out)
+    except RuntimeError as error:  # a SUMO tool failed
+        raise CommandError(str(error)) from None
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_dataset(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -59,6 +91,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     if args.track_steps is not None and not args.sequences:
         raise CommandError("--track-steps needs --sequences")
     config = DatasetConfig.load(args.config) if args.config else DatasetConfig()
+    if args.world:
+        config.world.backend = world_backend(args.world)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out}: exists and is not a directory")
@@ -355,6 +389,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     from v2x.world import DatasetConfig, WorldConfig
 
     world = DatasetConfig.load(args.config).world if args.config else WorldConfig()
+    if args.world:
+        world.backend = world_backend(args.world)
     if not (args.vehicles or args.egos or not args.no_channel):
         raise CommandError("nothing to run on this host: no vehicles, no egos and --no-channel")
     last = args.first_vehicle + args.vehicles
@@ -413,6 +449,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         epoch=args.epoch,
         channel=not args.no_channel,
         world_config=args.config,
+        world=world.backend,
         report_path=args.report,
         events_path=args.events,
         grace_s=args.grace,

@@ -32,6 +32,7 @@ class EmulateOptions:
     epoch: float | None = None  # wall-clock time of step 0; None: as soon as all are ready
     channel: bool = True  # False on hosts that only contribute vehicles (multi-host runs)
     world_config: str | None = None  # JSON file as for `v2x dataset --config`
+    world: str | None = None  # --world, canonical (v2x.world.sumo_scenario); None: the config's
     report_path: str | None = None
     events_path: str | None = None
     # Security. A secured run (the default) signs every packet, verifies it at the egos,

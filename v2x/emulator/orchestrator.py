@@ -68,6 +68,8 @@ class Orchestrator:
             if options.world_config
             else WorldConfig()
         )
+        if options.world is not None:
+            self.world.backend = options.world
         self.run_id = options.run or f"emu-{os.getpid()}-{secrets.token_hex(3)}"
         if options.events_path is None:  # logs only for the report: a scratch directory
             self.parts = Path(tempfile.mkdtemp(prefix="v2x-emulate-"))

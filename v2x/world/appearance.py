@@ -113,7 +113,10 @@ class LatentAppearance:
         weights = self.aspect_weights(view.relative_yaw, view.classes)[:, :, None]
         mix = self.mix[view.classes]
         group = (weights * self.group_looks[view.groups]).sum(axis=1)
-        instance = (weights * self.instance_looks[np.where(real, view.ids, 0)]).sum(axis=1)
+        # A SUMO world's road users come and go without end: they share the looks modulo
+        # their count (the built-in world's ids all have a look of their own).
+        looks = np.where(real, view.ids, 0) % len(self.instance_looks)
+        instance = (weights * self.instance_looks[looks]).sum(axis=1)
         # false positives: clutter that only vaguely resembles its class
         clutter = _unit(rng.standard_normal((k, d)))
         group = np.where(real[:, None], group, clutter)

@@ -53,6 +53,9 @@ class OdometryConfig:
 
 @dataclass
 class WorldConfig:
+    # where the roads and road users come from: "builtin" (the town and traffic below), or
+    # Eclipse SUMO: "sumo:NAME" (a shipped scenario) or "sumo:PATH.sumocfg" (v2x.world.sumo_*)
+    backend: str = "builtin"
     # town layout
     blocks_x: int = 4  # building blocks along x
     blocks_y: int = 4  # building blocks along y
@@ -102,6 +105,11 @@ class WorldConfig:
 
     def validate(self) -> None:
         self.odometry.validate()
+        _check(
+            "backend",
+            self.backend == "builtin" or self.backend.startswith("sumo:"),
+            'must be "builtin", "sumo:NAME" or "sumo:PATH.sumocfg"',
+        )
         positive = [
             "blocks_x",
             "blocks_y",

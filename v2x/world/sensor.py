@@ -91,6 +91,39 @@ def segments_blocked(start: np.ndarray, ends: np.ndarray, boxes: np.ndarray) -> 
     return ((enter <= leave) & (leave > 0) & (enter < 1)).any(axis=1)
 
 
+ORIENTED_BUILDING_COLUMNS = 6  # cx, cy, half length, half width, yaw, height (SUMO worlds)
+
+
+def segments_blocked_oriented(start: np.ndarray, ends: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """`segments_blocked` for oriented footprints [B x (cx, cy, half l, half w, yaw, ...)]:
+    each segment is turned into each box's own frame, where the box is axis-aligned."""
+    if len(boxes) == 0 or len(ends) == 0:
+        return np.zeros(len(ends), dtype=bool)
+    cos, sin = np.cos(boxes[:, 4]), np.sin(boxes[:, 4])
+
+    def local(points: np.ndarray) -> np.ndarray:  # [K x B x 2]
+        dx = points[..., None, 0] - boxes[:, 0]
+        dy = points[..., None, 1] - boxes[:, 1]
+        return np.stack([dx * cos + dy * sin, -dx * sin + dy * cos], axis=-1)
+
+    a = local(np.broadcast_to(start, ends.shape))
+    direction = local(ends) - a
+    half = boxes[:, 2:4]
+    safe = np.where(np.abs(direction) < 1e-9, 1e-9, direction)
+    t0, t1 = (-half - a) / safe, (half - a) / safe
+    enter = np.minimum(t0, t1).max(axis=2)
+    leave = np.maximum(t0, t1).min(axis=2)
+    return ((enter <= leave) & (leave > 0) & (enter < 1)).any(axis=1)
+
+
+def sight_blocked(start: np.ndarray, ends: np.ndarray, buildings: np.ndarray) -> np.ndarray:
+    """Lines of sight start -> ends[k] through a building: axis-aligned footprints (the
+    built-in town) or oriented ones (a SUMO world's, v2x.world.sumo_town)."""
+    if buildings.ndim == 2 and buildings.shape[1] == ORIENTED_BUILDING_COLUMNS:
+        return segments_blocked_oriented(start, ends, buildings)
+    return segments_blocked(start, ends, buildings)
+
+
 @dataclass
 class Detections:
     """Raw detector output for one camera frame, before the graph is built."""
@@ -139,7 +172,7 @@ def visible_objects(
         & (pixels[:, 1] < camera.height)
     )
     near, centres = near[in_view], centres[in_view]
-    blocked = segments_blocked(vehicle_xy, objects.centres[near, :2], buildings)
+    blocked = sight_blocked(vehicle_xy, objects.centres[near, :2], buildings)
     near, centres = near[~blocked], centres[~blocked]
     subset = Objects(
         *(

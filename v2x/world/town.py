@@ -93,6 +93,25 @@ def sample_groups(rng: np.random.Generator, class_id: int, count: int) -> np.nda
     return group_offset(class_id) + rng.choice(n, size=count, p=weights / weights.sum())
 
 
+def placed_objects(
+    rng: np.random.Generator, class_id: int, xy: np.ndarray, yaws: np.ndarray
+) -> Objects:
+    """Objects of one class standing at ground points [K x 2] with headings [K], sized and
+    grouped at random (ids left 0 for the caller)."""
+    count = len(xy)
+    size = np.repeat(CLASS_SIZE[class_id][None], count, axis=0)
+    size = size * rng.uniform(0.9, 1.1, (count, 1)).astype(np.float32)
+    centres = np.concatenate([xy, size[:, 2:3] / 2], axis=1).astype(np.float64)
+    return Objects(
+        np.zeros(count, dtype=np.int64),
+        np.full(count, class_id, dtype=np.int64),
+        sample_groups(rng, class_id, count),
+        centres,
+        yaws.astype(np.float64),
+        size,
+    )
+
+
 class Town:
     """Road graph, buildings and static objects of one town, built from a seed."""
 
@@ -187,7 +206,7 @@ class Town:
                         )
                     )
             xy = np.concatenate(points)
-            parts.append(self._objects(rng, class_id, xy, np.concatenate(yaws)))
+            parts.append(placed_objects(rng, class_id, xy, np.concatenate(yaws)))
 
         def per_100m(rate: float) -> float:
             return 100 / max(rate, 1e-6)
@@ -211,7 +230,7 @@ class Town:
         if corners:
             xy = np.array(corners)
             parts.append(
-                self._objects(
+                placed_objects(
                     rng, CLASS_ID["traffic_light"], xy, rng.uniform(-np.pi, np.pi, len(xy))
                 )
             )
@@ -219,27 +238,11 @@ class Town:
             count = int(rng.poisson((x1 - x0) * (y1 - y0) / 200.0))
             xy = rng.uniform((x0, y0), (x1, y1), (count, 2))
             parts.append(
-                self._objects(rng, CLASS_ID["tree"], xy, rng.uniform(-np.pi, np.pi, count))
+                placed_objects(rng, CLASS_ID["tree"], xy, rng.uniform(-np.pi, np.pi, count))
             )
         objects = Objects.concat(parts)
         objects.ids = np.arange(len(objects), dtype=np.int64)
         return objects
-
-    def _objects(
-        self, rng: np.random.Generator, class_id: int, xy: np.ndarray, yaws: np.ndarray
-    ) -> Objects:
-        count = len(xy)
-        size = np.repeat(CLASS_SIZE[class_id][None], count, axis=0)
-        size = size * rng.uniform(0.9, 1.1, (count, 1)).astype(np.float32)
-        centres = np.concatenate([xy, size[:, 2:3] / 2], axis=1).astype(np.float64)
-        return Objects(
-            np.zeros(count, dtype=np.int64),
-            np.full(count, class_id, dtype=np.int64),
-            sample_groups(rng, class_id, count),
-            centres,
-            yaws.astype(np.float64),
-            size,
-        )
 
     def inside_building(self, xy: np.ndarray) -> np.ndarray:
         """[K] bool: which ground points [K x 2] lie inside a building footprint."""

@@ -1,5 +1,9 @@
 """The driving world: a town, its traffic and the connected vehicles' sensors, at 10 Hz.
 
+The roads and road users are the built-in town's and traffic's, or Eclipse SUMO's
+(config.backend "sumo:...": v2x.world.sumo_town, v2x.world.sumo_traffic); the sensor,
+detector, depth, appearance and odometry models are the same for both.
+
 Everything is a pure function of (config, seed): stepping a copy of the world in another
 process and observing one vehicle there gives exactly the same observation, which is what
 lets every vehicle process of the emulator run its own copy.
@@ -18,8 +22,13 @@ from v2x.world.appearance import Encoder, LatentAppearance, ViewedObjects
 from v2x.world.config import WorldConfig
 from v2x.world.odometry import Odometers
 from v2x.world.sensor import Camera, Detections, detect, visible_objects
+from v2x.world.sumo_scenario import is_sumo, read_network, resolve, routes_have_persons
+from v2x.world.sumo_town import SumoTown
+from v2x.world.sumo_traffic import SumoTraffic
 from v2x.world.town import Objects, Town
 from v2x.world.traffic import Traffic
+
+SUMO_ROAD_USER_LOOKS = 2000  # distinct instance looks for a SUMO world's road users
 
 
 @dataclass
@@ -48,11 +57,19 @@ class World:
         self.config = config or WorldConfig()
         self.config.validate()
         self.seed = seed
-        self.town = Town(self.config, seed)
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2,)))
-        self.traffic = Traffic(self.town, self.config, rng, first_id=len(self.town.static))
+        if is_sumo(self.config.backend):
+            scenario = resolve(self.config.backend)
+            network = read_network(scenario.network, routes_have_persons(scenario.routes))
+            self.town = SumoTown(network, self.config, seed)
+            first = len(self.town.static)
+            self.traffic = SumoTraffic(scenario, self.config, rng, seed, first_id=first)
+            total = first + SUMO_ROAD_USER_LOOKS
+        else:
+            self.town = Town(self.config, seed)
+            self.traffic = Traffic(self.town, self.config, rng, first_id=len(self.town.static))
+            total = len(self.town.static) + len(self.traffic.ids)
         self.camera = Camera.from_config(self.config)
-        total = len(self.town.static) + len(self.traffic.ids)
         self.encoder = encoder or LatentAppearance(
             self.config.feature_dim,
             seed,
@@ -67,6 +84,12 @@ class World:
         self._poses: tuple[np.ndarray, np.ndarray] | None = None
         self._odometers: Odometers | None = None  # from the odometry's reference step on
         self._advance_odometry()
+
+    def close(self) -> None:
+        """Release the world's simulator (a SUMO world's libsumo); the built-in has none."""
+        close = getattr(self.traffic, "close", None)
+        if close is not None:
+            close()
 
     @property
     def dt(self) -> float:
