@@ -99,16 +99,19 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     check_directory(out.parent, f"--out {out}")
     if args.sequences:
         return _dataset_of_tracks(args, config)
-    with tqdm(total=args.pairs, unit="pair", desc="dataset", disable=args.quiet) as bar:
-        path = generate(
-            config,
-            args.out,
-            args.pairs,
-            args.seed,
-            workers=args.workers,
-            progress=bar.update,
-            overwrite=args.overwrite,
-        )
+    try:
+        with tqdm(total=args.pairs, unit="pair", desc="dataset", disable=args.quiet) as bar:
+            path = generate(
+                config,
+                args.out,
+                args.pairs,
+                args.seed,
+                workers=args.workers,
+                progress=bar.update,
+                overwrite=args.overwrite,
+            )
+    except (RuntimeError, ValueError) as error:  # a world too sparse or too full, a bad setting
+        raise CommandError(str(error)) from None
     print(f"wrote {args.pairs} pairs to {path}")
     return 0
 

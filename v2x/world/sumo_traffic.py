@@ -7,9 +7,9 @@ scenario's traffic runs for a warm-up, drawn from the seed in [WARMUP_S], so tha
 are full and every seed starts from another moment.
 
 Connected vehicles. `connected_vehicles` passenger cars of the vType `v2x_connected` (a copy
-of SUMO's default car) are added with routes between random edges; with
-`convoy_fraction` one is put behind an earlier one on that one's route, as vehicles meet in
-traffic. When a connected vehicle nears the end of its route it gets a new destination, so
+of SUMO's default car) are added with routes between random edges, each at a free
+place of its first edge; with `convoy_fraction` one takes an earlier one's route, and so
+starts on the same edge, as vehicles meet in traffic. When a connected vehicle nears the end of its route it gets a new destination, so
 it never leaves. Connected vehicle k is the world's vehicle k (`poses(count)` gives them
 first), with object id first_id + k.
 
@@ -140,7 +140,7 @@ class SumoTraffic:
             depart = f"{sumo.simulation.getTime() + delay:.1f}"
             sumo.vehicle.add(
                 name, f"{name}.route", typeID=CONNECTED_TYPE, depart=depart,
-                departLane="best", departSpeed="max",
+                departLane="free", departPos="random_free", departSpeed="max",
             )  # fmt: skip
         for _ in range(int(round(INSERT_TIMEOUT_S / self.dt))):
             present = set(sumo.vehicle.getIDList())
