@@ -18,9 +18,6 @@ from v2x.world import World, WorldConfig  # noqa: E402
 from v2x.world.sensor import segments_blocked, segments_blocked_oriented  # noqa: E402
 from v2x.world.sumo_scenario import ScenarioError, canonical, resolve  # noqa: E402
 
-SUMO_TOOLS = None
-
-
 def _tools() -> Path:
     import sumo
 
@@ -49,6 +46,7 @@ def small_scenario(directory: Path, sidewalks: bool = True, persons: bool = True
             + ["-e", "400", "--seed", "2", *extra],
             check=True,
             capture_output=True,
+            cwd=directory,  # randomTrips leaves its side files in the working directory
         )
         routes.append(out.name)
     config = directory / "small.sumocfg"
