@@ -36,6 +36,7 @@ BENCHMARKS = {
     "tracking": "bench.tracking",
     "security": "bench.security",
     "multihost": "bench.multihost",
+    "sumo": "bench.sumo_worlds",
 }
 
 
