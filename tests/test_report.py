@@ -371,3 +371,14 @@ def test_an_insecure_run_says_so():
         "inject, replay or forge them"
     )
     assert "security  INSECURE: packets were not signed or verified" in summary_text(r)
+
+
+def test_copies_of_the_world_that_differ_are_a_run_error():
+    from v2x.emulator.run_checks import world_agreement, world_disagrees
+
+    digests = {0: {"vehicle-0": "a", "ego-0": "a"}, 10: {"vehicle-0": "b", "ego-0": "c"}}
+    digests[20] = {"vehicle-0": "d"}  # one process alone checks nothing
+    assert world_agreement(digests) == {"checked_steps": 2, "disagreeing_steps": [10]}
+    (error,) = world_disagrees(digests)
+    assert error["kind"] == "world_disagrees" and "first at step 10" in error["error"]
+    assert world_disagrees({0: {"vehicle-0": "a", "ego-0": "a"}}) == []

@@ -18,6 +18,7 @@ from v2x.world import World, WorldConfig  # noqa: E402
 from v2x.world.sensor import segments_blocked, segments_blocked_oriented  # noqa: E402
 from v2x.world.sumo_scenario import ScenarioError, canonical, resolve  # noqa: E402
 
+
 def _tools() -> Path:
     import sumo
 
@@ -74,7 +75,7 @@ def digests(config: WorldConfig, seed: int, steps: int) -> list[str]:
         for _ in range(steps):
             world.step()
             observed = world.observe(0)
-            state = world.traffic.digest()
+            state = world.digest()
             graph = hashlib.sha256(observed.graph.positions.tobytes()).hexdigest()[:16]
             out.append(f"{state}:{graph}")
         return out

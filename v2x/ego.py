@@ -82,6 +82,7 @@ from v2x.runtime import (
 from v2x.transport import alive_all, open_session, rx_all, vehicle_of
 from v2x.trust import Rejections, credentials_for, verifier_for
 from v2x.world import Observation, World, WorldConfig
+from v2x.world.world import DIGEST_EVERY_STEPS
 
 WORKER_START_TIMEOUT_S = 120.0  # loading torch and the model, on a busy machine
 RESULT_WAIT_AT_STOP_S = 2.0  # the batch still out when the run ends may finish this long
@@ -304,6 +305,8 @@ class Ego:
         for s in range(first, current + 1):
             self.world.step(s - self.world.step_index)
             own = self.world.observe(self.config.vehicle)
+            if s % DIGEST_EVERY_STEPS == 0:
+                self.log.event("world_digest", step=s, digest=self.world.digest())
             self.history[s] = (own, snapshot(self.world))
             self.track_frame(s)
         while len(self.history) > self.config.history_steps:

@@ -47,6 +47,7 @@ from v2x.transport import (
 )
 from v2x.trust import credentials_for, signer_for
 from v2x.world import World, WorldConfig
+from v2x.world.world import DIGEST_EVERY_STEPS
 
 
 @dataclass
@@ -208,6 +209,8 @@ def _send_loop(
                 break
         world.step(step - world.step_index)
         observation = world.observe(config.vehicle)
+        if step % DIGEST_EVERY_STEPS == 0:  # the report checks every copy agrees
+            log.event("world_digest", step=step, digest=world.digest())
         alive = membership.count()
         budget = packet_budget(config, hz, alive)
         if budget != budget_logged:

@@ -34,6 +34,8 @@ from v2x.emulator.run_checks import (
     max_window_bytes,
     unheard,
     vehicle_order,
+    world_agreement,
+    world_disagrees,
 )
 from v2x.emulator.security_report import SecurityFold, security_line
 from v2x.emulator.track_report import TrackingFold
@@ -192,6 +194,7 @@ class Report:
         self.errors: list[dict[str, Any]] = []  # logged by the processes themselves
         self.tracking = TrackingFold()  # the "tracking" section (v2x.emulator.track_report)
         self.security = SecurityFold(options.insecure)
+        self.world_digests: dict[int, dict[str, str]] = defaultdict(dict)  # step -> proc
 
     def _ego(self, ego: Any) -> dict[str, Any]:
         return self.egos.setdefault(
@@ -239,6 +242,8 @@ class Report:
                 who["ticks_skipped"] = e.get("ticks_skipped")
         elif kind in ("arrival", "decode_error", "rejected"):
             self._sample(kind, e)
+        elif kind == "world_digest":
+            self.world_digests[int(e["step"])][proc] = str(e["digest"])
         elif kind == "pair":
             self._pair(e)
         elif kind == "pair_skipped":
@@ -418,7 +423,8 @@ class Report:
         throughput = excess_throughput(self.samples, o.shaper_config(), spreads)
         sent_here = sum(f["sent"] for v, f in self.vehicles.items() if v in self.local_vehicles)
         silence = unheard(self.offered_packets, sent_here, o.channel, seconds)
-        return self.errors + died(self.exits) + counts + throughput + silence
+        worlds = world_disagrees(self.world_digests)
+        return self.errors + died(self.exits) + counts + throughput + silence + worlds
 
     def build(self, *, interrupted: bool, seconds: float) -> dict[str, Any]:
         o = self.options
@@ -492,6 +498,7 @@ class Report:
             },
             "tracking": self.tracking.build(),
             "security": self.security.build(),
+            "world": {"backend": o.world or "builtin", **world_agreement(self.world_digests)},
             "vehicles": vehicles,
             "membership": {
                 "joined": self.joined,
@@ -550,6 +557,9 @@ def summary_text(r: dict[str, Any]) -> str:
         f"false tracks {fmt(k['false_track_rate'], '.3f')}; {k['tracks_started']} tracks "
         f"started, {sum(k['tracks_dropped'].values())} dropped; tracker "
         f"{fmt(k['tracker_ms']['mean'], '.1f')} ms per frame",
+        f"  world     {r['world']['backend']}: the processes' copies agree at "
+        f"{r['world']['checked_steps'] - len(r['world']['disagreeing_steps'])} of "
+        f"{r['world']['checked_steps']} checked steps",
         f"  vehicles  {len(r['vehicles'])} seen, {skipped} frames skipped (late), {unsent} "
         f"not encodable; left during the run: {left or 'none'}"
         + (f"; unknown names: {', '.join(unknown)}" if unknown else ""),

@@ -6,6 +6,8 @@
   ego that received more packets from a vehicle than the channel delivered of it.
 - `excess_throughput`: more bytes reaching an ego in a 1 s window than the channel's
   radio can carry in one.
+- `world_disagrees`: processes whose copies of the world differ at a step (their logged
+  digests, v2x.world.World.digest), so that they saw different worlds.
 
 Each error is a dict with "proc" (the process it is about), "kind" (the check's name) and
 "error" (one line for a human), plus the figures behind it. Pure functions of plain data
@@ -272,3 +274,35 @@ def excess_throughput(
                 )
             )
     return errors
+
+
+# -- copies of the world that disagree
+
+
+def world_agreement(digests: Mapping[int, Mapping[str, str]]) -> dict[str, Any]:
+    """From every process's digest per step: how many steps two or more processes logged,
+    and the steps at which they differ."""
+    shared = {step: by for step, by in digests.items() if len(by) >= 2}
+    differing = sorted(step for step, by in shared.items() if len(set(by.values())) > 1)
+    return {"checked_steps": len(shared), "disagreeing_steps": differing}
+
+
+def world_disagrees(digests: Mapping[int, Mapping[str, str]]) -> list[dict[str, Any]]:
+    agreement = world_agreement(digests)
+    if not agreement["disagreeing_steps"]:
+        return []
+    first = agreement["disagreeing_steps"][0]
+    by = digests[first]
+    groups: dict[str, list[str]] = {}
+    for proc, digest in sorted(by.items()):
+        groups.setdefault(digest, []).append(proc)
+    apart = "; ".join(", ".join(procs) for procs in groups.values())
+    return [
+        run_error(
+            "world",
+            "world_disagrees",
+            f"the processes' worlds differ at {len(agreement['disagreeing_steps'])} of "
+            f"{agreement['checked_steps']} checked steps, first at step {first} ({apart})",
+            steps=agreement["disagreeing_steps"][:10],
+        )
+    ]

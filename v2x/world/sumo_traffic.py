@@ -9,9 +9,9 @@ are full and every seed starts from another moment.
 Connected vehicles. `connected_vehicles` passenger cars of the vType `v2x_connected` (a copy
 of SUMO's default car) are added with routes between random edges, each at a free
 place of its first edge; with `convoy_fraction` one takes an earlier one's route, and so
-starts on the same edge, as vehicles meet in traffic. When a connected vehicle nears the end of its route it gets a new destination, so
-it never leaves. Connected vehicle k is the world's vehicle k (`poses(count)` gives them
-first), with object id first_id + k.
+starts on the same edge, as vehicles meet in traffic. When a connected vehicle nears the
+end of its route it gets a new destination, so it never leaves. Connected vehicle k is
+the world's vehicle k (`poses(count)` gives them first), with object id first_id + k.
 
 Determinism. SUMO is deterministic for a given scenario, seed and build, and so is
 everything here: ids are given in the order road users first appear, and random choices
@@ -238,10 +238,3 @@ class SumoTraffic:
 
     def objects(self) -> Objects:
         return self._objects
-
-    def digest(self) -> str:
-        """A short fingerprint of every road user's pose now, to check copies agree."""
-        import hashlib
-
-        rounded = np.round(np.concatenate([self._xy.ravel(), self._yaw]), 3)
-        return hashlib.sha256(self.ids.tobytes() + rounded.tobytes()).hexdigest()[:16]

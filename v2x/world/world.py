@@ -11,6 +11,7 @@ lets every vehicle process of the emulator run its own copy.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,9 @@ from v2x.world.sumo_traffic import SumoTraffic
 from v2x.world.town import Objects, Town
 from v2x.world.traffic import Traffic
 
+# Every process's copy of the world logs its digest() at these steps, and the emulator's
+# report checks that they agree (v2x.emulator.run_checks): once a second.
+DIGEST_EVERY_STEPS = 10
 SUMO_ROAD_USER_LOOKS = 2000  # distinct instance looks for a SUMO world's road users
 
 
@@ -124,6 +128,14 @@ class World:
             )
         else:
             self._odometers.advance(xy, yaw)
+
+    def digest(self) -> str:
+        """A short fingerprint of every road user's id and pose now (mm, mrad): copies of
+        one world in other processes must give the same at the same step."""
+        ids = np.asarray(self.traffic.objects().ids, np.int64)
+        xy, yaw = self.traffic.poses()
+        rounded = np.round(np.concatenate([np.ravel(xy), np.ravel(yaw)]) * 1000).astype(np.int64)
+        return hashlib.sha256(ids.tobytes() + rounded.tobytes()).hexdigest()[:16]
 
     def odometry(self, vehicle: int) -> Odometry:
         """Connected vehicle `vehicle`'s own estimate of its motion, from its wheel speed and
