@@ -37,6 +37,7 @@ WARMUP_S = (60.0, 240.0)  # drawn per seed: the scenario's traffic before step 0
 CONNECTED_TYPE = "v2x_connected"
 INSERT_TIMEOUT_S = 60.0  # every connected vehicle must be on the road by then
 REROUTE_EDGES_LEFT = 2  # a connected vehicle this close to its route's end gets a new one
+ROUTE_TRIES = 200  # random destinations tried before a network is declared unusable
 PERSON_SIZE = (0.5, 0.5, 1.75)
 # SUMO vehicle classes as the world's object classes (others are cars)
 VEHICLE_CLASS = {
@@ -99,6 +100,9 @@ class SumoTraffic:
         self._edges = [
             e for e in self.sumo.edge.getIDList() if not e.startswith(":") and self._allows_cars(e)
         ]
+        self._onward = [e for e in self._edges if self._leads_on(e)]
+        if not self._onward:
+            raise RuntimeError("the SUMO network has no edge a car can go on from")
         warmup = float(rng.uniform(*WARMUP_S))
         for _ in range(int(round(warmup / self.dt))):
             self.sumo.simulationStep()
@@ -113,16 +117,35 @@ class SumoTraffic:
             for k in range(lanes)
         )
 
+    def _leads_on(self, edge: str) -> bool:
+        """Can a car go on from the end of `edge` (no dead end)?"""
+        lanes = self.sumo.edge.getLaneNumber(edge)
+        return any(self.sumo.lane.getLinks(f"{edge}_{k}") for k in range(lanes))
+
     def _route(self, start: str | None = None) -> list[str]:
-        for _ in range(200):
+        """A route from `start` (or a random edge) to a random edge that leads on, so that
+        it can always be extended."""
+        for _ in range(ROUTE_TRIES):
             a = start or self._edges[int(self.rng.integers(len(self._edges)))]
-            b = self._edges[int(self.rng.integers(len(self._edges)))]
+            b = self._onward[int(self.rng.integers(len(self._onward)))]
             if a == b:
                 continue
             route = self.sumo.simulation.findRoute(a, b, vType=CONNECTED_TYPE)
             if len(route.edges) >= 2:
                 return list(route.edges)
-        raise RuntimeError("the SUMO network has no route for a connected vehicle")
+        where = f"from edge {start}" if start else "between its edges"
+        raise RuntimeError(
+            f"the SUMO network has no route for a connected vehicle {where} in "
+            f"{ROUTE_TRIES} tries: connected vehicles need a network where a car can "
+            "keep driving (turnarounds at dead ends, or loops)"
+        )
+
+    def _extend(self, name: str) -> None:
+        """A new destination for a connected vehicle near the end of its route."""
+        route = list(self.sumo.vehicle.getRoute(name))
+        here = self.sumo.vehicle.getRouteIndex(name)
+        if here >= len(route) - REROUTE_EDGES_LEFT:
+            self.sumo.vehicle.setRoute(name, route[here:] + self._route(start=route[-1])[1:])
 
     def _add_connected(self) -> None:
         sumo = self.sumo
@@ -144,6 +167,8 @@ class SumoTraffic:
             )  # fmt: skip
         for _ in range(int(round(INSERT_TIMEOUT_S / self.dt))):
             present = set(sumo.vehicle.getIDList())
+            for name in present.intersection(self.connected):
+                self._extend(name)  # the first ones must not arrive while others wait
             if all(name in present for name in self.connected):
                 return
             sumo.simulationStep()
@@ -177,10 +202,7 @@ class SumoTraffic:
         for name in self.connected:
             if name not in present:
                 raise RuntimeError(f"connected vehicle {name} left the SUMO simulation")
-            route = list(self.sumo.vehicle.getRoute(name))
-            here = self.sumo.vehicle.getRouteIndex(name)
-            if here >= len(route) - REROUTE_EDGES_LEFT:
-                self.sumo.vehicle.setRoute(name, route[here:] + self._route(start=route[-1])[1:])
+            self._extend(name)
 
     def _object_id(self, key: tuple[str, str], class_id: int) -> int:
         known = self._known.get(key)
