@@ -89,6 +89,7 @@ scenario directory and removed before `generate` returns, also when a tool fails
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import subprocess
@@ -247,20 +248,29 @@ MEDIAN_HALF = 1.0  # each carriageway's nodes sit this far from the centre line
 OFF_RAMP_AT, ON_RAMP_AT = 700.0, 1300.0  # metres from a carriageway's start
 RAMP_FAR_END = (250.0, 80.0)  # a ramp's far end: along the road from the ramp node, off to the side
 DISALLOW = "pedestrian bicycle"
+LOOP_RADIUS, LOOP_REACH, LOOP_SPEED = 25.0, 60.0, 13.9  # the turning loops beyond the ends
 
 
-def _highway_plain(name: str) -> tuple[str, str]:
+def _highway_plain(name: str, loops: bool = False) -> tuple[str, str]:
     """Nodes and edges of the motorway. Eastbound runs along y = -1 (its lanes to the south),
-    westbound along y = +1 (lanes to the north); each gets an off-ramp and then an on-ramp."""
+    westbound along y = +1 (lanes to the north); each gets an off-ramp and then an on-ramp.
+
+    loops: also a turning loop beyond each end (`e_loop`: eastbound's end to westbound's
+    start, `w_loop` the other way), 1 lane at LOOP_SPEED, which only the world's connected
+    vehicles are routed over (the traffic's trips were made without them), so that they can
+    drive the stretch for as long as a run lasts."""
     nodes, edges = [], []
 
     def node(node_id: str, x: float, y: float, kind: str = "priority") -> None:
         nodes.append(f'    <node id="{node_id}" x="{x:g}" y="{y:g}" type="{kind}"/>')
 
-    def edge(edge_id: str, a: str, b: str, lanes: int, speed: float, priority: int) -> None:
+    def edge(
+        edge_id: str, a: str, b: str, lanes: int, speed: float, priority: int, shape: str = ""
+    ) -> None:
+        drawn = f' shape="{shape}"' if shape else ""
         edges.append(
             f'    <edge id="{edge_id}" from="{a}" to="{b}" numLanes="{lanes}" speed="{speed:g}"'
-            f' priority="{priority}" disallow="{DISALLOW}"/>'
+            f' priority="{priority}" disallow="{DISALLOW}"{drawn}/>'
         )
 
     along, side = RAMP_FAR_END
@@ -285,6 +295,17 @@ def _highway_plain(name: str) -> tuple[str, str]:
         edge(f"{d}2", f"{d}_on", f"{d}_end", *main)
         edge(f"{d}_off_ramp", f"{d}_off", f"{d}_off_end", *ramp)
         edge(f"{d}_on_ramp", f"{d}_on_start", f"{d}_on", *ramp)
+    if loops:
+        for d, other, sign in (("e", "w", 1.0), ("w", "e", -1.0)):
+            end_x = HIGHWAY_LENGTH if sign > 0 else 0.0
+            centre = end_x + sign * (LOOP_REACH - LOOP_RADIUS)
+            arc = [
+                (centre + sign * LOOP_RADIUS * math.cos(a), -sign * LOOP_RADIUS * math.sin(a))
+                for a in (math.pi / 2 - k * math.pi / 12 for k in range(13))
+            ]
+            points = [(end_x, -MEDIAN_HALF * sign), *arc, (end_x, MEDIAN_HALF * sign)]
+            shape = " ".join(f"{x:.2f},{y:.2f}" for x, y in points)
+            edge(f"{d}_loop", f"{d}_end", f"{other}_start", 1, LOOP_SPEED, 1, shape)
     head = f'<?xml version="1.0" encoding="UTF-8"?>\n<!-- {name}: v2x.world.sumo_scenarios -->\n'
     return (
         head + "<nodes>\n" + "\n".join(nodes) + "\n</nodes>\n",
@@ -292,10 +313,12 @@ def _highway_plain(name: str) -> tuple[str, str]:
     )
 
 
-def _build_net(name: str, directory: Path, seed: int, scratch: list[Path]) -> Path:
+def _build_net(
+    name: str, directory: Path, seed: int, scratch: list[Path], loops: bool = False
+) -> Path:
     net = directory / f"{name}.net.xml"
     if name == "highway":
-        nodes_xml, edges_xml = _highway_plain(name)
+        nodes_xml, edges_xml = _highway_plain(name, loops)
         nod, edg = directory / f"{name}.nod.xml", directory / f"{name}.edg.xml"
         scratch += [nod, edg]
         nod.write_text(nodes_xml, encoding="utf-8")
@@ -485,6 +508,8 @@ def generate(name: str, out_dir: Path, seed: int = 1) -> Path:
             files.append(persons)
         elif persons.exists():
             persons.unlink()
+        if name == "highway":  # the traffic's trips are made; now the connected vehicles' loops
+            _build_net(name, directory, seed, scratch, loops=True)
         config = directory / f"{name}.sumocfg"
         _write_config(config, files)
         return config

@@ -29,184 +29,218 @@
 
 <net version="1.20" junctionCornerDetail="5" limitTurnSpeed="5.50" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/net_file.xsd">
 
-    <location netOffset="0.00,80.00" convBoundary="0.00,0.00,2000.00,160.00" origBoundary="0.00,-80.00,2000.00,80.00" projParameter="!"/>
+    <location netOffset="60.00,80.00" convBoundary="0.00,0.00,2120.00,160.00" origBoundary="-60.00,-80.00,2060.00,80.00" projParameter="!"/>
 
     <edge id=":e0-AddedOffRampNode_0" function="internal">
-        <lane id=":e0-AddedOffRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="596.00,71.00 598.46,70.50 600.00,69.40 601.54,68.30 604.00,67.80"/>
-        <lane id=":e0-AddedOffRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="596.00,71.00 604.00,71.00"/>
-        <lane id=":e0-AddedOffRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="596.00,74.20 604.00,74.20"/>
-        <lane id=":e0-AddedOffRampNode_0_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="596.00,77.40 604.00,77.40"/>
+        <lane id=":e0-AddedOffRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="656.00,71.00 658.46,70.50 660.00,69.40 661.54,68.30 664.00,67.80"/>
+        <lane id=":e0-AddedOffRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="656.00,71.00 664.00,71.00"/>
+        <lane id=":e0-AddedOffRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="656.00,74.20 664.00,74.20"/>
+        <lane id=":e0-AddedOffRampNode_0_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="656.00,77.40 664.00,77.40"/>
     </edge>
     <edge id=":e2-AddedOnRampNode_0" function="internal">
-        <lane id=":e2-AddedOnRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="1396.00,71.00 1404.00,71.00"/>
-        <lane id=":e2-AddedOnRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="1396.00,74.20 1404.00,74.20"/>
-        <lane id=":e2-AddedOnRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="1396.00,77.40 1404.00,77.40"/>
+        <lane id=":e2-AddedOnRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="1456.00,71.00 1464.00,71.00"/>
+        <lane id=":e2-AddedOnRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="1456.00,74.20 1464.00,74.20"/>
+        <lane id=":e2-AddedOnRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="1456.00,77.40 1464.00,77.40"/>
+    </edge>
+    <edge id=":e_end_0" function="internal">
+        <lane id=":e_end_0_0" index="0" disallow="pedestrian bicycle" speed="12.37" length="9.17" shape="2066.84,77.40 2068.69,76.56 2068.94,74.52 2069.05,72.05 2070.48,69.87"/>
     </edge>
     <edge id=":e_off_0" function="internal">
-        <lane id=":e_off_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="698.06,67.80 699.08,67.79 699.77,67.74 700.46,67.60 701.44,67.34"/>
+        <lane id=":e_off_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="758.06,67.80 759.08,67.79 759.77,67.74 760.46,67.60 761.44,67.34"/>
     </edge>
     <edge id=":e_off_1" function="internal">
-        <lane id=":e_off_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="698.06,71.00 701.50,71.00"/>
-        <lane id=":e_off_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="698.06,74.20 701.50,74.20"/>
-        <lane id=":e_off_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="698.06,77.40 701.50,77.40"/>
+        <lane id=":e_off_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="758.06,71.00 761.50,71.00"/>
+        <lane id=":e_off_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="758.06,74.20 761.50,74.20"/>
+        <lane id=":e_off_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="758.06,77.40 761.50,77.40"/>
     </edge>
     <edge id=":e_on_0" function="internal">
-        <lane id=":e_on_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="1298.56,67.34 1299.54,67.60 1300.23,67.74 1300.92,67.79 1301.94,67.80"/>
+        <lane id=":e_on_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="1358.56,67.34 1359.54,67.60 1360.23,67.74 1360.92,67.79 1361.94,67.80"/>
     </edge>
     <edge id=":e_on_1" function="internal">
-        <lane id=":e_on_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1298.50,71.00 1301.94,71.00"/>
-        <lane id=":e_on_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1298.50,74.20 1301.94,74.20"/>
-        <lane id=":e_on_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1298.50,77.40 1301.94,77.40"/>
+        <lane id=":e_on_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1358.50,71.00 1361.94,71.00"/>
+        <lane id=":e_on_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1358.50,74.20 1361.94,74.20"/>
+        <lane id=":e_on_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1358.50,77.40 1361.94,77.40"/>
+    </edge>
+    <edge id=":e_start_0" function="internal">
+        <lane id=":e_start_0_0" index="0" disallow="pedestrian bicycle" speed="8.24" length="5.98" shape="49.52,69.87 50.48,70.50 51.21,70.84 52.01,70.98 53.16,71.00"/>
+        <lane id=":e_start_0_1" index="1" disallow="pedestrian bicycle" speed="9.80" length="5.98" shape="49.52,69.87 53.16,74.20"/>
+        <lane id=":e_start_0_2" index="2" disallow="pedestrian bicycle" speed="11.83" length="5.98" shape="49.52,69.87 53.16,77.40"/>
     </edge>
     <edge id=":w0-AddedOffRampNode_0" function="internal">
-        <lane id=":w0-AddedOffRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1404.00,89.00 1401.54,89.50 1400.00,90.60 1398.46,91.70 1396.00,92.20"/>
-        <lane id=":w0-AddedOffRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1404.00,89.00 1396.00,89.00"/>
-        <lane id=":w0-AddedOffRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1404.00,85.80 1396.00,85.80"/>
-        <lane id=":w0-AddedOffRampNode_0_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1404.00,82.60 1396.00,82.60"/>
+        <lane id=":w0-AddedOffRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1464.00,89.00 1461.54,89.50 1460.00,90.60 1458.46,91.70 1456.00,92.20"/>
+        <lane id=":w0-AddedOffRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1464.00,89.00 1456.00,89.00"/>
+        <lane id=":w0-AddedOffRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1464.00,85.80 1456.00,85.80"/>
+        <lane id=":w0-AddedOffRampNode_0_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="8.20" shape="1464.00,82.60 1456.00,82.60"/>
     </edge>
     <edge id=":w2-AddedOnRampNode_0" function="internal">
-        <lane id=":w2-AddedOnRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="604.00,89.00 596.00,89.00"/>
-        <lane id=":w2-AddedOnRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="604.00,85.80 596.00,85.80"/>
-        <lane id=":w2-AddedOnRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="604.00,82.60 596.00,82.60"/>
+        <lane id=":w2-AddedOnRampNode_0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="664.00,89.00 656.00,89.00"/>
+        <lane id=":w2-AddedOnRampNode_0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="664.00,85.80 656.00,85.80"/>
+        <lane id=":w2-AddedOnRampNode_0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="8.00" shape="664.00,82.60 656.00,82.60"/>
+    </edge>
+    <edge id=":w_end_0" function="internal">
+        <lane id=":w_end_0_0" index="0" disallow="pedestrian bicycle" speed="12.37" length="9.17" shape="53.16,82.60 51.31,83.44 51.06,85.48 50.95,87.95 49.52,90.13"/>
     </edge>
     <edge id=":w_off_0" function="internal">
-        <lane id=":w_off_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="1301.94,92.20 1300.92,92.21 1300.23,92.26 1299.54,92.40 1298.56,92.66"/>
+        <lane id=":w_off_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="1361.94,92.20 1360.92,92.21 1360.23,92.26 1359.54,92.40 1358.56,92.66"/>
     </edge>
     <edge id=":w_off_1" function="internal">
-        <lane id=":w_off_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1301.94,89.00 1298.50,89.00"/>
-        <lane id=":w_off_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1301.94,85.80 1298.50,85.80"/>
-        <lane id=":w_off_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1301.94,82.60 1298.50,82.60"/>
+        <lane id=":w_off_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1361.94,89.00 1358.50,89.00"/>
+        <lane id=":w_off_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1361.94,85.80 1358.50,85.80"/>
+        <lane id=":w_off_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="1361.94,82.60 1358.50,82.60"/>
     </edge>
     <edge id=":w_on_0" function="internal">
-        <lane id=":w_on_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="701.44,92.66 700.46,92.40 699.77,92.26 699.08,92.21 698.06,92.20"/>
+        <lane id=":w_on_0_0" index="0" disallow="pedestrian bicycle" speed="27.50" length="3.42" shape="761.44,92.66 760.46,92.40 759.77,92.26 759.08,92.21 758.06,92.20"/>
     </edge>
     <edge id=":w_on_1" function="internal">
-        <lane id=":w_on_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="701.50,89.00 698.06,89.00"/>
-        <lane id=":w_on_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="701.50,85.80 698.06,85.80"/>
-        <lane id=":w_on_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="701.50,82.60 698.06,82.60"/>
+        <lane id=":w_on_1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="761.50,89.00 758.06,89.00"/>
+        <lane id=":w_on_1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="761.50,85.80 758.06,85.80"/>
+        <lane id=":w_on_1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="3.44" shape="761.50,82.60 758.06,82.60"/>
+    </edge>
+    <edge id=":w_start_0" function="internal">
+        <lane id=":w_start_0_0" index="0" disallow="pedestrian bicycle" speed="8.24" length="5.98" shape="2070.48,90.13 2069.52,89.50 2068.79,89.16 2067.99,89.02 2066.84,89.00"/>
+        <lane id=":w_start_0_1" index="1" disallow="pedestrian bicycle" speed="9.80" length="5.98" shape="2070.48,90.13 2066.84,85.80"/>
+        <lane id=":w_start_0_2" index="2" disallow="pedestrian bicycle" speed="11.83" length="5.98" shape="2070.48,90.13 2066.84,82.60"/>
     </edge>
 
     <edge id="e0" from="e_start" to="e0-AddedOffRampNode" priority="3">
-        <lane id="e0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="0.00,71.00 596.00,71.00"/>
-        <lane id="e0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="0.00,74.20 596.00,74.20"/>
-        <lane id="e0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="0.00,77.40 596.00,77.40"/>
+        <lane id="e0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="53.16,71.00 656.00,71.00"/>
+        <lane id="e0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="53.16,74.20 656.00,74.20"/>
+        <lane id="e0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="53.16,77.40 656.00,77.40"/>
     </edge>
     <edge id="e0-AddedOffRampEdge" from="e0-AddedOffRampNode" to="e_off" priority="3">
-        <lane id="e0-AddedOffRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="604.00,67.80 698.06,67.80"/>
-        <lane id="e0-AddedOffRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="604.00,71.00 698.06,71.00"/>
-        <lane id="e0-AddedOffRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="604.00,74.20 698.06,74.20"/>
-        <lane id="e0-AddedOffRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="604.00,77.40 698.06,77.40"/>
+        <lane id="e0-AddedOffRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="664.00,67.80 758.06,67.80"/>
+        <lane id="e0-AddedOffRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="664.00,71.00 758.06,71.00"/>
+        <lane id="e0-AddedOffRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="664.00,74.20 758.06,74.20"/>
+        <lane id="e0-AddedOffRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="664.00,77.40 758.06,77.40"/>
     </edge>
     <edge id="e1" from="e_off" to="e_on" priority="3">
-        <lane id="e1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="701.50,71.00 1298.50,71.00"/>
-        <lane id="e1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="701.50,74.20 1298.50,74.20"/>
-        <lane id="e1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="701.50,77.40 1298.50,77.40"/>
+        <lane id="e1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="761.50,71.00 1358.50,71.00"/>
+        <lane id="e1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="761.50,74.20 1358.50,74.20"/>
+        <lane id="e1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="761.50,77.40 1358.50,77.40"/>
     </edge>
     <edge id="e2" from="e2-AddedOnRampNode" to="e_end" priority="3">
-        <lane id="e2_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="1404.00,71.00 2000.00,71.00"/>
-        <lane id="e2_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="1404.00,74.20 2000.00,74.20"/>
-        <lane id="e2_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="1404.00,77.40 2000.00,77.40"/>
+        <lane id="e2_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="1464.00,71.00 2066.84,71.00"/>
+        <lane id="e2_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="1464.00,74.20 2066.84,74.20"/>
+        <lane id="e2_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="1464.00,77.40 2066.84,77.40"/>
     </edge>
     <edge id="e2-AddedOnRampEdge" from="e_on" to="e2-AddedOnRampNode" priority="3">
-        <lane id="e2-AddedOnRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" acceleration="1" shape="1301.94,67.80 1396.00,67.80"/>
-        <lane id="e2-AddedOnRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1301.94,71.00 1396.00,71.00"/>
-        <lane id="e2-AddedOnRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1301.94,74.20 1396.00,74.20"/>
-        <lane id="e2-AddedOnRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1301.94,77.40 1396.00,77.40"/>
+        <lane id="e2-AddedOnRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" acceleration="1" shape="1361.94,67.80 1456.00,67.80"/>
+        <lane id="e2-AddedOnRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1361.94,71.00 1456.00,71.00"/>
+        <lane id="e2-AddedOnRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1361.94,74.20 1456.00,74.20"/>
+        <lane id="e2-AddedOnRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1361.94,77.40 1456.00,77.40"/>
     </edge>
-    <edge id="e_off_ramp" from="e_off" to="e_off_end" priority="1" shape="700.00,69.40 950.00,0.00">
-        <lane id="e_off_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="701.44,67.34 949.57,-1.54"/>
+    <edge id="e_loop" from="e_end" to="w_start" priority="1" shape="2060.00,79.00 2095.00,55.00 2101.47,55.85 2107.50,58.35 2112.68,62.32 2116.65,67.50 2119.15,73.53 2120.00,80.00 2119.15,86.47 2116.65,92.50 2112.68,97.68 2107.50,101.65 2101.47,104.15 2095.00,105.00 2060.00,81.00">
+        <lane id="e_loop_0" index="0" disallow="pedestrian bicycle" speed="13.90" length="142.66" shape="2070.48,69.87 2094.60,53.33 2101.89,54.29 2108.31,56.95 2113.82,61.18 2118.05,66.69 2120.71,73.11 2121.61,80.00 2120.71,86.89 2118.05,93.31 2113.82,98.82 2108.31,103.05 2101.89,105.71 2094.60,106.67 2070.48,90.13"/>
     </edge>
-    <edge id="e_on_ramp" from="e_on_start" to="e_on" priority="1" shape="1050.00,0.00 1300.00,69.40">
-        <lane id="e_on_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="1050.43,-1.54 1298.56,67.34"/>
+    <edge id="e_off_ramp" from="e_off" to="e_off_end" priority="1" shape="760.00,69.40 1010.00,0.00">
+        <lane id="e_off_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="761.44,67.34 1009.57,-1.54"/>
+    </edge>
+    <edge id="e_on_ramp" from="e_on_start" to="e_on" priority="1" shape="1110.00,0.00 1360.00,69.40">
+        <lane id="e_on_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="1110.43,-1.54 1358.56,67.34"/>
     </edge>
     <edge id="w0" from="w_start" to="w0-AddedOffRampNode" priority="3">
-        <lane id="w0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="2000.00,89.00 1404.00,89.00"/>
-        <lane id="w0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="2000.00,85.80 1404.00,85.80"/>
-        <lane id="w0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="2000.00,82.60 1404.00,82.60"/>
+        <lane id="w0_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="2066.84,89.00 1464.00,89.00"/>
+        <lane id="w0_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="2066.84,85.80 1464.00,85.80"/>
+        <lane id="w0_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="2066.84,82.60 1464.00,82.60"/>
     </edge>
     <edge id="w0-AddedOffRampEdge" from="w0-AddedOffRampNode" to="w_off" priority="3">
-        <lane id="w0-AddedOffRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1396.00,92.20 1301.94,92.20"/>
-        <lane id="w0-AddedOffRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1396.00,89.00 1301.94,89.00"/>
-        <lane id="w0-AddedOffRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1396.00,85.80 1301.94,85.80"/>
-        <lane id="w0-AddedOffRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1396.00,82.60 1301.94,82.60"/>
+        <lane id="w0-AddedOffRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1456.00,92.20 1361.94,92.20"/>
+        <lane id="w0-AddedOffRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1456.00,89.00 1361.94,89.00"/>
+        <lane id="w0-AddedOffRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1456.00,85.80 1361.94,85.80"/>
+        <lane id="w0-AddedOffRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="1456.00,82.60 1361.94,82.60"/>
     </edge>
     <edge id="w1" from="w_off" to="w_on" priority="3">
-        <lane id="w1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="1298.50,89.00 701.50,89.00"/>
-        <lane id="w1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="1298.50,85.80 701.50,85.80"/>
-        <lane id="w1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="1298.50,82.60 701.50,82.60"/>
+        <lane id="w1_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="1358.50,89.00 761.50,89.00"/>
+        <lane id="w1_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="1358.50,85.80 761.50,85.80"/>
+        <lane id="w1_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="597.00" shape="1358.50,82.60 761.50,82.60"/>
     </edge>
     <edge id="w2" from="w2-AddedOnRampNode" to="w_end" priority="3">
-        <lane id="w2_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="596.00,89.00 0.00,89.00"/>
-        <lane id="w2_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="596.00,85.80 0.00,85.80"/>
-        <lane id="w2_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="596.00" shape="596.00,82.60 0.00,82.60"/>
+        <lane id="w2_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="656.00,89.00 53.16,89.00"/>
+        <lane id="w2_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="656.00,85.80 53.16,85.80"/>
+        <lane id="w2_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="602.84" shape="656.00,82.60 53.16,82.60"/>
     </edge>
     <edge id="w2-AddedOnRampEdge" from="w_on" to="w2-AddedOnRampNode" priority="3">
-        <lane id="w2-AddedOnRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" acceleration="1" shape="698.06,92.20 604.00,92.20"/>
-        <lane id="w2-AddedOnRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="698.06,89.00 604.00,89.00"/>
-        <lane id="w2-AddedOnRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="698.06,85.80 604.00,85.80"/>
-        <lane id="w2-AddedOnRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="698.06,82.60 604.00,82.60"/>
+        <lane id="w2-AddedOnRampEdge_0" index="0" disallow="pedestrian bicycle" speed="33.00" length="94.06" acceleration="1" shape="758.06,92.20 664.00,92.20"/>
+        <lane id="w2-AddedOnRampEdge_1" index="1" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="758.06,89.00 664.00,89.00"/>
+        <lane id="w2-AddedOnRampEdge_2" index="2" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="758.06,85.80 664.00,85.80"/>
+        <lane id="w2-AddedOnRampEdge_3" index="3" disallow="pedestrian bicycle" speed="33.00" length="94.06" shape="758.06,82.60 664.00,82.60"/>
     </edge>
-    <edge id="w_off_ramp" from="w_off" to="w_off_end" priority="1" shape="1300.00,90.60 1050.00,160.00">
-        <lane id="w_off_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="1298.56,92.66 1050.43,161.54"/>
+    <edge id="w_loop" from="w_end" to="e_start" priority="1" shape="60.00,81.00 25.00,105.00 18.53,104.15 12.50,101.65 7.32,97.68 3.35,92.50 0.85,86.47 0.00,80.00 0.85,73.53 3.35,67.50 7.32,62.32 12.50,58.35 18.53,55.85 25.00,55.00 60.00,79.00">
+        <lane id="w_loop_0" index="0" disallow="pedestrian bicycle" speed="13.90" length="142.66" shape="49.52,90.13 25.40,106.67 18.11,105.71 11.69,103.05 6.18,98.82 1.95,93.31 -0.71,86.89 -1.61,80.00 -0.71,73.11 1.95,66.69 6.18,61.18 11.69,56.95 18.11,54.29 25.40,53.33 49.52,69.87"/>
     </edge>
-    <edge id="w_on_ramp" from="w_on_start" to="w_on" priority="1" shape="950.00,160.00 700.00,90.60">
-        <lane id="w_on_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="949.57,161.54 701.44,92.66"/>
+    <edge id="w_off_ramp" from="w_off" to="w_off_end" priority="1" shape="1360.00,90.60 1110.00,160.00">
+        <lane id="w_off_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="1358.56,92.66 1110.43,161.54"/>
+    </edge>
+    <edge id="w_on_ramp" from="w_on_start" to="w_on" priority="1" shape="1010.00,160.00 760.00,90.60">
+        <lane id="w_on_ramp_0" index="0" disallow="pedestrian bicycle" speed="22.00" length="257.52" shape="1009.57,161.54 761.44,92.66"/>
     </edge>
 
-    <junction id="e0-AddedOffRampNode" type="priority" x="600.00" y="79.00" incLanes="e0_0 e0_1 e0_2" intLanes=":e0-AddedOffRampNode_0_0 :e0-AddedOffRampNode_0_1 :e0-AddedOffRampNode_0_2 :e0-AddedOffRampNode_0_3" shape="604.00,79.00 604.00,66.20 600.97,67.03 599.03,68.57 597.79,69.16 596.00,69.40 596.00,79.00">
+    <junction id="e0-AddedOffRampNode" type="priority" x="660.00" y="79.00" incLanes="e0_0 e0_1 e0_2" intLanes=":e0-AddedOffRampNode_0_0 :e0-AddedOffRampNode_0_1 :e0-AddedOffRampNode_0_2 :e0-AddedOffRampNode_0_3" shape="664.00,79.00 664.00,66.20 660.97,67.03 659.03,68.57 657.79,69.16 656.00,69.40 656.00,79.00">
         <request index="0" response="0000" foes="0000" cont="0"/>
         <request index="1" response="0000" foes="0000" cont="0"/>
         <request index="2" response="0000" foes="0000" cont="0"/>
         <request index="3" response="0000" foes="0000" cont="0"/>
     </junction>
-    <junction id="e2-AddedOnRampNode" type="priority" x="1400.00" y="79.00" incLanes="e2-AddedOnRampEdge_0 e2-AddedOnRampEdge_1 e2-AddedOnRampEdge_2 e2-AddedOnRampEdge_3" intLanes=":e2-AddedOnRampNode_0_0 :e2-AddedOnRampNode_0_1 :e2-AddedOnRampNode_0_2" shape="1404.00,79.00 1404.00,69.40 1400.97,68.57 1399.03,67.03 1397.79,66.44 1396.00,66.20 1396.00,79.00">
+    <junction id="e2-AddedOnRampNode" type="priority" x="1460.00" y="79.00" incLanes="e2-AddedOnRampEdge_0 e2-AddedOnRampEdge_1 e2-AddedOnRampEdge_2 e2-AddedOnRampEdge_3" intLanes=":e2-AddedOnRampNode_0_0 :e2-AddedOnRampNode_0_1 :e2-AddedOnRampNode_0_2" shape="1464.00,79.00 1464.00,69.40 1460.97,68.57 1459.03,67.03 1457.79,66.44 1456.00,66.20 1456.00,79.00">
         <request index="0" response="000" foes="000" cont="0"/>
         <request index="1" response="000" foes="000" cont="0"/>
         <request index="2" response="000" foes="000" cont="0"/>
     </junction>
-    <junction id="e_end" type="dead_end" x="2000.00" y="79.00" incLanes="e2_0 e2_1 e2_2" intLanes="" shape="2000.00,69.40 2000.00,79.00"/>
-    <junction id="e_off" type="priority" x="700.00" y="79.00" incLanes="e0-AddedOffRampEdge_0 e0-AddedOffRampEdge_1 e0-AddedOffRampEdge_2 e0-AddedOffRampEdge_3" intLanes=":e_off_0_0 :e_off_1_0 :e_off_1_1 :e_off_1_2" shape="701.50,79.00 701.50,69.40 701.87,68.88 701.01,65.80 699.94,66.08 699.56,66.15 699.17,66.18 698.70,66.20 698.06,66.20 698.06,79.00">
+    <junction id="e_end" type="priority" x="2060.00" y="79.00" incLanes="e2_0 e2_1 e2_2" intLanes=":e_end_0_0" shape="2071.39,71.19 2069.58,68.55 2068.66,69.13 2068.30,69.28 2067.93,69.36 2067.46,69.39 2066.84,69.40 2066.84,79.00 2069.20,77.54 2069.41,76.05 2069.56,74.35 2070.07,72.66">
+        <request index="0" response="0" foes="0" cont="0"/>
+    </junction>
+    <junction id="e_off" type="priority" x="760.00" y="79.00" incLanes="e0-AddedOffRampEdge_0 e0-AddedOffRampEdge_1 e0-AddedOffRampEdge_2 e0-AddedOffRampEdge_3" intLanes=":e_off_0_0 :e_off_1_0 :e_off_1_1 :e_off_1_2" shape="761.50,79.00 761.50,69.40 761.87,68.88 761.01,65.80 759.94,66.08 759.56,66.15 759.17,66.18 758.70,66.20 758.06,66.20 758.06,79.00">
         <request index="0" response="0000" foes="0000" cont="0"/>
         <request index="1" response="0000" foes="0000" cont="0"/>
         <request index="2" response="0000" foes="0000" cont="0"/>
         <request index="3" response="0000" foes="0000" cont="0"/>
     </junction>
-    <junction id="e_off_end" type="dead_end" x="950.00" y="0.00" incLanes="e_off_ramp_0" intLanes="" shape="949.14,-3.08 950.00,-0.00"/>
-    <junction id="e_on" type="priority" x="1300.00" y="79.00" incLanes="e_on_ramp_0 e1_0 e1_1 e1_2" intLanes=":e_on_0_0 :e_on_1_0 :e_on_1_1 :e_on_1_2" shape="1301.94,79.00 1301.94,66.20 1300.83,66.18 1300.44,66.15 1300.06,66.08 1299.60,65.97 1298.99,65.80 1298.13,68.88 1298.50,69.40 1298.50,79.00">
+    <junction id="e_off_end" type="dead_end" x="1010.00" y="0.00" incLanes="e_off_ramp_0" intLanes="" shape="1009.14,-3.08 1010.00,-0.00"/>
+    <junction id="e_on" type="priority" x="1360.00" y="79.00" incLanes="e_on_ramp_0 e1_0 e1_1 e1_2" intLanes=":e_on_0_0 :e_on_1_0 :e_on_1_1 :e_on_1_2" shape="1361.94,79.00 1361.94,66.20 1360.83,66.18 1360.44,66.15 1360.06,66.08 1359.60,65.97 1358.99,65.80 1358.13,68.88 1358.50,69.40 1358.50,79.00">
         <request index="0" response="0000" foes="0000" cont="0"/>
         <request index="1" response="0000" foes="0000" cont="0"/>
         <request index="2" response="0000" foes="0000" cont="0"/>
         <request index="3" response="0000" foes="0000" cont="0"/>
     </junction>
-    <junction id="e_on_start" type="dead_end" x="1050.00" y="0.00" incLanes="" intLanes="" shape="1050.00,0.00 1050.86,-3.08"/>
-    <junction id="e_start" type="dead_end" x="0.00" y="79.00" incLanes="" intLanes="" shape="0.00,79.00 0.00,69.40"/>
-    <junction id="w0-AddedOffRampNode" type="priority" x="1400.00" y="81.00" incLanes="w0_0 w0_1 w0_2" intLanes=":w0-AddedOffRampNode_0_0 :w0-AddedOffRampNode_0_1 :w0-AddedOffRampNode_0_2 :w0-AddedOffRampNode_0_3" shape="1404.00,90.60 1404.00,81.00 1396.00,81.00 1396.00,93.80 1399.03,92.97 1400.97,91.43 1402.21,90.84">
-        <request index="0" response="0000" foes="0000" cont="0"/>
-        <request index="1" response="0000" foes="0000" cont="0"/>
-        <request index="2" response="0000" foes="0000" cont="0"/>
-        <request index="3" response="0000" foes="0000" cont="0"/>
-    </junction>
-    <junction id="w2-AddedOnRampNode" type="priority" x="600.00" y="81.00" incLanes="w2-AddedOnRampEdge_0 w2-AddedOnRampEdge_1 w2-AddedOnRampEdge_2 w2-AddedOnRampEdge_3" intLanes=":w2-AddedOnRampNode_0_0 :w2-AddedOnRampNode_0_1 :w2-AddedOnRampNode_0_2" shape="604.00,93.80 604.00,81.00 596.00,81.00 596.00,90.60 599.03,91.43 600.97,92.97 602.21,93.56">
+    <junction id="e_on_start" type="dead_end" x="1110.00" y="0.00" incLanes="" intLanes="" shape="1110.00,-0.00 1110.86,-3.08"/>
+    <junction id="e_start" type="priority" x="60.00" y="79.00" incLanes="w_loop_0" intLanes=":e_start_0_0 :e_start_0_1 :e_start_0_2" shape="53.16,79.00 53.16,69.40 52.07,69.36 51.70,69.28 51.34,69.13 50.93,68.90 50.42,68.55 48.61,71.19">
         <request index="0" response="000" foes="000" cont="0"/>
         <request index="1" response="000" foes="000" cont="0"/>
         <request index="2" response="000" foes="000" cont="0"/>
     </junction>
-    <junction id="w_end" type="dead_end" x="0.00" y="81.00" incLanes="w2_0 w2_1 w2_2" intLanes="" shape="0.00,90.60 0.00,81.00"/>
-    <junction id="w_off" type="priority" x="1300.00" y="81.00" incLanes="w0-AddedOffRampEdge_0 w0-AddedOffRampEdge_1 w0-AddedOffRampEdge_2 w0-AddedOffRampEdge_3" intLanes=":w_off_0_0 :w_off_1_0 :w_off_1_1 :w_off_1_2" shape="1301.94,93.80 1301.94,81.00 1298.50,81.00 1298.50,90.60 1298.13,91.12 1298.99,94.20 1300.06,93.92 1300.44,93.85 1300.83,93.82 1301.30,93.80">
+    <junction id="w0-AddedOffRampNode" type="priority" x="1460.00" y="81.00" incLanes="w0_0 w0_1 w0_2" intLanes=":w0-AddedOffRampNode_0_0 :w0-AddedOffRampNode_0_1 :w0-AddedOffRampNode_0_2 :w0-AddedOffRampNode_0_3" shape="1464.00,90.60 1464.00,81.00 1456.00,81.00 1456.00,93.80 1459.03,92.97 1460.97,91.43 1462.21,90.84">
         <request index="0" response="0000" foes="0000" cont="0"/>
         <request index="1" response="0000" foes="0000" cont="0"/>
         <request index="2" response="0000" foes="0000" cont="0"/>
         <request index="3" response="0000" foes="0000" cont="0"/>
     </junction>
-    <junction id="w_off_end" type="dead_end" x="1050.00" y="160.00" incLanes="w_off_ramp_0" intLanes="" shape="1050.86,163.08 1050.00,160.00"/>
-    <junction id="w_on" type="priority" x="700.00" y="81.00" incLanes="w_on_ramp_0 w1_0 w1_1 w1_2" intLanes=":w_on_0_0 :w_on_1_0 :w_on_1_1 :w_on_1_2" shape="701.01,94.20 701.87,91.12 701.50,90.60 701.50,81.00 698.06,81.00 698.06,93.80 699.17,93.82 699.56,93.85 699.94,93.92 700.40,94.03">
+    <junction id="w2-AddedOnRampNode" type="priority" x="660.00" y="81.00" incLanes="w2-AddedOnRampEdge_0 w2-AddedOnRampEdge_1 w2-AddedOnRampEdge_2 w2-AddedOnRampEdge_3" intLanes=":w2-AddedOnRampNode_0_0 :w2-AddedOnRampNode_0_1 :w2-AddedOnRampNode_0_2" shape="664.00,93.80 664.00,81.00 656.00,81.00 656.00,90.60 659.03,91.43 660.97,92.97 662.21,93.56">
+        <request index="0" response="000" foes="000" cont="0"/>
+        <request index="1" response="000" foes="000" cont="0"/>
+        <request index="2" response="000" foes="000" cont="0"/>
+    </junction>
+    <junction id="w_end" type="priority" x="60.00" y="81.00" incLanes="w2_0 w2_1 w2_2" intLanes=":w_end_0_0" shape="53.16,90.60 53.16,81.00 50.80,82.46 50.59,83.95 50.44,85.65 49.93,87.34 48.61,88.81 50.42,91.45 51.34,90.87 51.70,90.72 52.07,90.64 52.54,90.61">
+        <request index="0" response="0" foes="0" cont="0"/>
+    </junction>
+    <junction id="w_off" type="priority" x="1360.00" y="81.00" incLanes="w0-AddedOffRampEdge_0 w0-AddedOffRampEdge_1 w0-AddedOffRampEdge_2 w0-AddedOffRampEdge_3" intLanes=":w_off_0_0 :w_off_1_0 :w_off_1_1 :w_off_1_2" shape="1361.94,93.80 1361.94,81.00 1358.50,81.00 1358.50,90.60 1358.13,91.12 1358.99,94.20 1360.06,93.92 1360.44,93.85 1360.83,93.82 1361.30,93.80">
         <request index="0" response="0000" foes="0000" cont="0"/>
         <request index="1" response="0000" foes="0000" cont="0"/>
         <request index="2" response="0000" foes="0000" cont="0"/>
         <request index="3" response="0000" foes="0000" cont="0"/>
     </junction>
-    <junction id="w_on_start" type="dead_end" x="950.00" y="160.00" incLanes="" intLanes="" shape="950.00,160.00 949.14,163.08"/>
-    <junction id="w_start" type="dead_end" x="2000.00" y="81.00" incLanes="" intLanes="" shape="2000.00,81.00 2000.00,90.60"/>
+    <junction id="w_off_end" type="dead_end" x="1110.00" y="160.00" incLanes="w_off_ramp_0" intLanes="" shape="1110.86,163.08 1110.00,160.00"/>
+    <junction id="w_on" type="priority" x="760.00" y="81.00" incLanes="w_on_ramp_0 w1_0 w1_1 w1_2" intLanes=":w_on_0_0 :w_on_1_0 :w_on_1_1 :w_on_1_2" shape="761.01,94.20 761.87,91.12 761.50,90.60 761.50,81.00 758.06,81.00 758.06,93.80 759.17,93.82 759.56,93.85 759.94,93.92 760.40,94.03">
+        <request index="0" response="0000" foes="0000" cont="0"/>
+        <request index="1" response="0000" foes="0000" cont="0"/>
+        <request index="2" response="0000" foes="0000" cont="0"/>
+        <request index="3" response="0000" foes="0000" cont="0"/>
+    </junction>
+    <junction id="w_on_start" type="dead_end" x="1010.00" y="160.00" incLanes="" intLanes="" shape="1010.00,160.00 1009.14,163.08"/>
+    <junction id="w_start" type="priority" x="2060.00" y="81.00" incLanes="e_loop_0" intLanes=":w_start_0_0 :w_start_0_1 :w_start_0_2" shape="2069.58,91.45 2071.39,88.81 2066.84,81.00 2066.84,90.60 2067.93,90.64 2068.30,90.72 2068.66,90.87 2069.07,91.10">
+        <request index="0" response="000" foes="000" cont="0"/>
+        <request index="1" response="000" foes="000" cont="0"/>
+        <request index="2" response="000" foes="000" cont="0"/>
+    </junction>
 
     <connection from="e0" to="e0-AddedOffRampEdge" fromLane="0" toLane="0" via=":e0-AddedOffRampNode_0_0" dir="s" state="M"/>
     <connection from="e0" to="e0-AddedOffRampEdge" fromLane="0" toLane="1" via=":e0-AddedOffRampNode_0_1" dir="s" state="M"/>
@@ -219,9 +253,13 @@
     <connection from="e1" to="e2-AddedOnRampEdge" fromLane="0" toLane="1" via=":e_on_1_0" dir="s" state="M"/>
     <connection from="e1" to="e2-AddedOnRampEdge" fromLane="1" toLane="2" via=":e_on_1_1" dir="s" state="M"/>
     <connection from="e1" to="e2-AddedOnRampEdge" fromLane="2" toLane="3" via=":e_on_1_2" dir="s" state="M"/>
+    <connection from="e2" to="e_loop" fromLane="2" toLane="0" via=":e_end_0_0" dir="s" state="M"/>
     <connection from="e2-AddedOnRampEdge" to="e2" fromLane="1" toLane="0" via=":e2-AddedOnRampNode_0_0" dir="s" state="M"/>
     <connection from="e2-AddedOnRampEdge" to="e2" fromLane="2" toLane="1" via=":e2-AddedOnRampNode_0_1" dir="s" state="M"/>
     <connection from="e2-AddedOnRampEdge" to="e2" fromLane="3" toLane="2" via=":e2-AddedOnRampNode_0_2" dir="s" state="M"/>
+    <connection from="e_loop" to="w0" fromLane="0" toLane="0" via=":w_start_0_0" dir="s" state="M"/>
+    <connection from="e_loop" to="w0" fromLane="0" toLane="1" via=":w_start_0_1" dir="s" state="M"/>
+    <connection from="e_loop" to="w0" fromLane="0" toLane="2" via=":w_start_0_2" dir="s" state="M"/>
     <connection from="e_on_ramp" to="e2-AddedOnRampEdge" fromLane="0" toLane="0" via=":e_on_0_0" dir="s" state="M"/>
     <connection from="w0" to="w0-AddedOffRampEdge" fromLane="0" toLane="0" via=":w0-AddedOffRampNode_0_0" dir="s" state="M"/>
     <connection from="w0" to="w0-AddedOffRampEdge" fromLane="0" toLane="1" via=":w0-AddedOffRampNode_0_1" dir="s" state="M"/>
@@ -234,9 +272,13 @@
     <connection from="w1" to="w2-AddedOnRampEdge" fromLane="0" toLane="1" via=":w_on_1_0" dir="s" state="M"/>
     <connection from="w1" to="w2-AddedOnRampEdge" fromLane="1" toLane="2" via=":w_on_1_1" dir="s" state="M"/>
     <connection from="w1" to="w2-AddedOnRampEdge" fromLane="2" toLane="3" via=":w_on_1_2" dir="s" state="M"/>
+    <connection from="w2" to="w_loop" fromLane="2" toLane="0" via=":w_end_0_0" dir="s" state="M"/>
     <connection from="w2-AddedOnRampEdge" to="w2" fromLane="1" toLane="0" via=":w2-AddedOnRampNode_0_0" dir="s" state="M"/>
     <connection from="w2-AddedOnRampEdge" to="w2" fromLane="2" toLane="1" via=":w2-AddedOnRampNode_0_1" dir="s" state="M"/>
     <connection from="w2-AddedOnRampEdge" to="w2" fromLane="3" toLane="2" via=":w2-AddedOnRampNode_0_2" dir="s" state="M"/>
+    <connection from="w_loop" to="e0" fromLane="0" toLane="0" via=":e_start_0_0" dir="s" state="M"/>
+    <connection from="w_loop" to="e0" fromLane="0" toLane="1" via=":e_start_0_1" dir="s" state="M"/>
+    <connection from="w_loop" to="e0" fromLane="0" toLane="2" via=":e_start_0_2" dir="s" state="M"/>
     <connection from="w_on_ramp" to="w2-AddedOnRampEdge" fromLane="0" toLane="0" via=":w_on_0_0" dir="s" state="M"/>
 
     <connection from=":e0-AddedOffRampNode_0" to="e0-AddedOffRampEdge" fromLane="0" toLane="0" dir="s" state="M"/>
@@ -246,6 +288,7 @@
     <connection from=":e2-AddedOnRampNode_0" to="e2" fromLane="0" toLane="0" dir="s" state="M"/>
     <connection from=":e2-AddedOnRampNode_0" to="e2" fromLane="1" toLane="1" dir="s" state="M"/>
     <connection from=":e2-AddedOnRampNode_0" to="e2" fromLane="2" toLane="2" dir="s" state="M"/>
+    <connection from=":e_end_0" to="e_loop" fromLane="0" toLane="0" dir="s" state="M"/>
     <connection from=":e_off_0" to="e_off_ramp" fromLane="0" toLane="0" dir="R" state="M"/>
     <connection from=":e_off_1" to="e1" fromLane="0" toLane="0" dir="s" state="M"/>
     <connection from=":e_off_1" to="e1" fromLane="1" toLane="1" dir="s" state="M"/>
@@ -254,6 +297,9 @@
     <connection from=":e_on_1" to="e2-AddedOnRampEdge" fromLane="0" toLane="1" dir="s" state="M"/>
     <connection from=":e_on_1" to="e2-AddedOnRampEdge" fromLane="1" toLane="2" dir="s" state="M"/>
     <connection from=":e_on_1" to="e2-AddedOnRampEdge" fromLane="2" toLane="3" dir="s" state="M"/>
+    <connection from=":e_start_0" to="e0" fromLane="0" toLane="0" dir="s" state="M"/>
+    <connection from=":e_start_0" to="e0" fromLane="1" toLane="1" dir="s" state="M"/>
+    <connection from=":e_start_0" to="e0" fromLane="2" toLane="2" dir="s" state="M"/>
     <connection from=":w0-AddedOffRampNode_0" to="w0-AddedOffRampEdge" fromLane="0" toLane="0" dir="s" state="M"/>
     <connection from=":w0-AddedOffRampNode_0" to="w0-AddedOffRampEdge" fromLane="1" toLane="1" dir="s" state="M"/>
     <connection from=":w0-AddedOffRampNode_0" to="w0-AddedOffRampEdge" fromLane="2" toLane="2" dir="s" state="M"/>
@@ -261,6 +307,7 @@
     <connection from=":w2-AddedOnRampNode_0" to="w2" fromLane="0" toLane="0" dir="s" state="M"/>
     <connection from=":w2-AddedOnRampNode_0" to="w2" fromLane="1" toLane="1" dir="s" state="M"/>
     <connection from=":w2-AddedOnRampNode_0" to="w2" fromLane="2" toLane="2" dir="s" state="M"/>
+    <connection from=":w_end_0" to="w_loop" fromLane="0" toLane="0" dir="s" state="M"/>
     <connection from=":w_off_0" to="w_off_ramp" fromLane="0" toLane="0" dir="R" state="M"/>
     <connection from=":w_off_1" to="w1" fromLane="0" toLane="0" dir="s" state="M"/>
     <connection from=":w_off_1" to="w1" fromLane="1" toLane="1" dir="s" state="M"/>
@@ -269,5 +316,8 @@
     <connection from=":w_on_1" to="w2-AddedOnRampEdge" fromLane="0" toLane="1" dir="s" state="M"/>
     <connection from=":w_on_1" to="w2-AddedOnRampEdge" fromLane="1" toLane="2" dir="s" state="M"/>
     <connection from=":w_on_1" to="w2-AddedOnRampEdge" fromLane="2" toLane="3" dir="s" state="M"/>
+    <connection from=":w_start_0" to="w0" fromLane="0" toLane="0" dir="s" state="M"/>
+    <connection from=":w_start_0" to="w0" fromLane="1" toLane="1" dir="s" state="M"/>
+    <connection from=":w_start_0" to="w0" fromLane="2" toLane="2" dir="s" state="M"/>
 
 </net>
