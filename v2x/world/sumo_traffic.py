@@ -36,6 +36,7 @@ from v2x.world.town import CLASS_ID, Objects, sample_groups
 WARMUP_S = (60.0, 240.0)  # drawn per seed: the scenario's traffic before step 0
 CONNECTED_TYPE = "v2x_connected"
 INSERT_TIMEOUT_S = 60.0  # every connected vehicle must be on the road by then
+INSERT_RETRY_S = 5.0  # one not yet inserted after this long starts on another route
 REROUTE_EDGES_LEFT = 2  # a connected vehicle this close to its route's end gets a new one
 ROUTE_TRIES = 200  # random destinations tried before a network is declared unusable
 PERSON_SIZE = (0.5, 0.5, 1.75)
@@ -159,18 +160,22 @@ class SumoTraffic:
             else:
                 edges, delay = self._route(), 0.0
             routes.append(edges)
-            sumo.route.add(f"{name}.route", edges)
-            depart = f"{sumo.simulation.getTime() + delay:.1f}"
-            sumo.vehicle.add(
-                name, f"{name}.route", typeID=CONNECTED_TYPE, depart=depart,
-                departLane="free", departPos="random_free", departSpeed="max",
-            )  # fmt: skip
+            self._insert(name, edges, delay, attempt=0)
+        attempts = dict.fromkeys(self.connected, 0)
+        waited = dict.fromkeys(self.connected, 0.0)
         for _ in range(int(round(INSERT_TIMEOUT_S / self.dt))):
             present = set(sumo.vehicle.getIDList())
             for name in present.intersection(self.connected):
                 self._extend(name)  # the first ones must not arrive while others wait
             if all(name in present for name in self.connected):
                 return
+            for name in set(self.connected) - present:
+                waited[name] += self.dt
+                if waited[name] >= INSERT_RETRY_S:  # its first edge stays full: elsewhere
+                    sumo.vehicle.remove(name)
+                    attempts[name] += 1
+                    waited[name] = 0.0
+                    self._insert(name, self._route(), 0.0, attempts[name])
             sumo.simulationStep()
         missing = [n for n in self.connected if n not in set(sumo.vehicle.getIDList())]
         raise RuntimeError(
@@ -178,6 +183,16 @@ class SumoTraffic:
             f"{INSERT_TIMEOUT_S:.0f} s (the network is too full or too small for "
             f"{len(self.connected)}); try fewer connected vehicles"
         )
+
+    def _insert(self, name: str, edges: list[str], delay: float, attempt: int) -> None:
+        """Ask SUMO to insert a connected vehicle at a free place of its route's first edge."""
+        route = f"{name}.route.{attempt}"
+        self.sumo.route.add(route, edges)
+        depart = f"{self.sumo.simulation.getTime() + delay:.1f}"
+        self.sumo.vehicle.add(
+            name, route, typeID=CONNECTED_TYPE, depart=depart,
+            departLane="free", departPos="random_free", departSpeed="max",
+        )  # fmt: skip
 
     def close(self) -> None:
         global _open
