@@ -21,6 +21,7 @@ def test_dataset_stats_and_show(tmp_path):
     assert stats.returncode == 0
     report = json.loads(stats.stdout)
     assert report["train"]["pairs"] + report["test"]["pairs"] == 40
+    assert report["world"] == "builtin"
     text = v2x("stats", out)
     assert "overlap fraction" in text.stdout and "hard negatives" in text.stdout
     png = tmp_path / "pair.png"

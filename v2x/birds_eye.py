@@ -26,13 +26,11 @@ def yaw_of(pose: np.ndarray) -> float:
     return float(np.arctan2(forward[1], forward[0]))
 
 
-def buildings_in_ego_frame(buildings: np.ndarray, ego_pose_in_town: np.ndarray) -> np.ndarray:
-    """[B x 4 x 2] footprint corners of the town's buildings [B x (x0, y0, x1, y1, h)]."""
-    b = np.asarray(buildings, dtype=np.float64).reshape(-1, 5)
-    corners = np.stack(
-        [b[:, [0, 1]], b[:, [2, 1]], b[:, [2, 3]], b[:, [0, 3]]], axis=1
-    )  # [B x 4 x 2]
-    flat = np.concatenate([corners.reshape(-1, 2), np.zeros((len(b) * 4, 1))], axis=1)
+def buildings_in_ego_frame(corners: np.ndarray, ego_pose_in_town: np.ndarray) -> np.ndarray:
+    """[B x 4 x 2] the town's building footprints (Town.footprints' corners [B x 4 x 2]) in
+    the ego's frame."""
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
+    flat = np.concatenate([corners.reshape(-1, 2), np.zeros((len(corners) * 4, 1))], axis=1)
     return inverse_transform_points(ego_pose_in_town, flat)[:, :2].reshape(-1, 4, 2)
 
 

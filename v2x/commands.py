@@ -154,9 +154,11 @@ def cmd_stats(args: argparse.Namespace) -> int:
         [args.split] if args.split else [s for s in meta["splits"] if meta["splits"][s]["pairs"]]
     )
     report = {split: summarize(Dataset(args.dataset, split)) for split in splits}
+    world = meta.get("config", {}).get("world", {}).get("backend", "builtin")
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps({"world": world, **report}, indent=2))
         return 0
+    print(f"world: {world}")
     for split, s in report.items():
         o, c = s["objects_per_view"], s["correspondences_per_overlapping_pair"]
         print(

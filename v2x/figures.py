@@ -304,7 +304,7 @@ def draw_pair(
         pair.relative_pose,
         estimate,
         camera,
-        buildings=buildings_in_ego_frame(world.town.buildings, ego_pose_in_town),
+        buildings=buildings_in_ego_frame(world.town.footprints()[0], ego_pose_in_town),
         view_range_m=float(world.config.max_range_m),
     )
     bev_axes.set_title(

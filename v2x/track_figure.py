@@ -166,7 +166,7 @@ def load_track_scene(
     run = evaluate_track(model, book, k, track, budget)
     try:
         town = rebuild_world(dataset, shard_index, 0).town
-        buildings = buildings_in_ego_frame(town.buildings, ego_in_town[0])
+        buildings = buildings_in_ego_frame(town.footprints()[0], ego_in_town[0])
     except DatasetError:  # a dataset that names no town: no buildings
         buildings = None
     return scene_of(run, ego_in_town, dataset.split, buildings)

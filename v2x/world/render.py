@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from v2x.world.sensor import box_corners, world_to_vehicle
-from v2x.world.town import CLASSES, ROAD_HALF_WIDTH, SIDEWALK_WIDTH, Objects
+from v2x.world.town import CLASSES, Objects
 from v2x.world.world import World
 
 # BGR colours per class, in CLASSES order
@@ -87,25 +87,15 @@ def render_view(
         polygons.append((depth, uv, colour, outline, label))
 
     town = world.town
-    half = ROAD_HALF_WIDTH + SIDEWALK_WIDTH
-    for a, b in town.edges:  # ground surfaces are drawn first: large depth bias
-        p, q = town.nodes[a], town.nodes[b]
-        lo, hi = np.minimum(p, q) - ROAD_HALF_WIDTH, np.maximum(p, q) + ROAD_HALF_WIDTH
-        wide_lo, wide_hi = np.minimum(p, q) - half, np.maximum(p, q) + half
-        for (x0, y0), (x1, y1), colour, bias in (
-            ((wide_lo), (wide_hi), SIDEWALK, 2000.0),
-            ((lo), (hi), ROAD, 1000.0),
-        ):
-            rect = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]])
-            add(rect, colour, depth_bias=bias)
-    for x0, y0, x1, y1, height in town.buildings:
+    bias = {"sidewalk": 2000.0, "road": 1000.0}  # ground surfaces are drawn first
+    for kind, outline in town.ground():
+        ground = np.concatenate([outline, np.zeros((len(outline), 1))], axis=1)
+        add(ground, SIDEWALK if kind == "sidewalk" else ROAD, depth_bias=bias[kind])
+    corners, heights = town.footprints()
+    for footprint, height in zip(corners, heights):
+        x0, y0 = footprint[0]
         shade = 110 + int(60 * ((x0 * 7 + y0 * 13) % 1.0))
-        for (ax, ay), (bx, by) in (
-            ((x0, y0), (x1, y0)),
-            ((x1, y0), (x1, y1)),
-            ((x1, y1), (x0, y1)),
-            ((x0, y1), (x0, y0)),
-        ):
+        for (ax, ay), (bx, by) in zip(footprint, np.roll(footprint, -1, axis=0)):
             wall = np.array([[ax, ay, 0], [bx, by, 0], [bx, by, height], [ax, ay, height]])
             add(wall, (shade, shade - 10, shade - 25), outline=(60, 60, 60))
     objects: Objects = world.objects()

@@ -198,6 +198,24 @@ class SumoTown:
         objects.ids = np.arange(len(objects), dtype=np.int64)
         return objects
 
+    # drawing (v2x.world.render, v2x.birds_eye), as v2x.world.town.Town
+    def ground(self) -> list[tuple[str, np.ndarray]]:
+        """("sidewalk" or "road", ground polygon [P x 2]): every lane, then the junctions."""
+        out = []
+        for road in self.network.roads:
+            for k, (centre, width) in enumerate(road.lanes):
+                outline = np.concatenate(
+                    [offset_right(centre, width / 2), offset_right(centre, -width / 2)[::-1]]
+                )
+                out.append(("sidewalk" if road.sidewalk and k == 0 else "road", outline))
+        out += [("road", outline) for outline in self.network.junctions]
+        return out
+
+    def footprints(self) -> tuple[np.ndarray, np.ndarray]:
+        """The buildings' footprint corners [B x 4 x 2] (in order around) and heights [B]."""
+        corners = [rectangle(b[:2], b[2], b[3], b[4]) for b in self.buildings]
+        return np.array(corners).reshape(-1, 4, 2), self.buildings[:, 5]
+
     def _on_building(self, xy: np.ndarray) -> np.ndarray:
         """[K] bool: which points stand inside a building footprint."""
         b = self.buildings

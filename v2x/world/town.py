@@ -244,6 +244,24 @@ class Town:
         objects.ids = np.arange(len(objects), dtype=np.int64)
         return objects
 
+    # drawing (v2x.world.render, v2x.birds_eye); v2x.world.sumo_town has the same two
+    def ground(self) -> list[tuple[str, np.ndarray]]:
+        """("sidewalk" or "road", ground polygon [P x 2]) to draw, sidewalks under roads."""
+        half = ROAD_HALF_WIDTH + SIDEWALK_WIDTH
+        out = []
+        for a, b in self.edges:
+            p, q = self.nodes[a], self.nodes[b]
+            for kind, reach in (("sidewalk", half), ("road", ROAD_HALF_WIDTH)):
+                (x0, y0), (x1, y1) = np.minimum(p, q) - reach, np.maximum(p, q) + reach
+                out.append((kind, np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])))
+        return out
+
+    def footprints(self) -> tuple[np.ndarray, np.ndarray]:
+        """The buildings' footprint corners [B x 4 x 2] (in order around) and heights [B]."""
+        b = self.buildings
+        corners = np.stack([b[:, [0, 1]], b[:, [2, 1]], b[:, [2, 3]], b[:, [0, 3]]], axis=1)
+        return corners, b[:, 4]
+
     def inside_building(self, xy: np.ndarray) -> np.ndarray:
         """[K] bool: which ground points [K x 2] lie inside a building footprint."""
         b = self.buildings
