@@ -4,6 +4,7 @@ for scenarios it cannot use, and the built-in world unchanged."""
 from __future__ import annotations
 
 import hashlib
+import json
 import multiprocessing as mp
 import subprocess
 import sys
@@ -207,3 +208,20 @@ def test_the_builtin_world_is_unchanged():
                 h.update(np.ascontiguousarray(world.odometry(vehicle).pose).tobytes())
             world.step(5)
     assert h.hexdigest() == "53ee7cf6952e2a2b9177cd4f996315e817b1a6ebe2d776e3ad03799834407610"
+
+
+def test_the_emulator_runs_on_a_sumo_world_and_its_copies_agree(scenario, tmp_path):
+    from helpers import v2x
+
+    report = tmp_path / "report.json"
+    run = v2x(
+        "emulate", "--world", f"sumo:{scenario}", "--vehicles", 3, "--duration", 3,
+        "--report", report, "--quiet",
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    result = json.loads(report.read_text())
+    assert result["world"]["backend"] == f"sumo:{scenario.resolve()}"
+    # vehicles 0-2 and the ego log their copies at steps 0, 10 and 20
+    assert result["world"]["checked_steps"] >= 2
+    assert result["world"]["disagreeing_steps"] == [] and result["run"]["errors"] == []
+    assert result["ego"]["pairs"] > 0 and "copies agree" in run.stdout
