@@ -17,38 +17,24 @@ frame, which no frame-invariant quantity carries (`pose_positions`, on by defaul
 paper's network only has the index embedding U, which is a weak proxy for position when
 nodes are sorted by range).
 
-The consensus term. The paper writes D = (S^T Psi(J, A) - Psi(S^T J, A'))^T with J [n x r].
-That does not type-check as a correction to S [n x m]: S^T Psi(J, A) is [m x r], so D is
-[r x m]; it is also not what the cited consensus theorem (Fey et al., DGMC, ICLR 2020)
-compares. We implement DGMC's dense update instead, which is what the equation abbreviates:
-
-    for each of `consensus_steps` steps:
-        C   = softmax_j(S)                       soft correspondence             [B x N x M]
-        o   = Psi_2(J, A)                        J: r random indicator features  [B x N x r']
-        o'  = Psi_2(C^T J, A')                   J transported to the mate graph [B x M x r']
-        D_ij = MLP(o_i - o'_j)                   a scalar per node pair          [B x N x M]
-        S  <- S + D
-
-Psi_2 is a small message-passing network (DGMC's RelCNN with an edge-length gate) that sees
-only the random node colours and the frame-invariant edge lengths, never the visual
-features, so o_i = o'_j exactly when C maps the neighbourhood of i onto that of j; the MLP
-turns the disagreement into a logit correction. (As written, the paper's D would also need the
-same J on both sides; DGMC's form compares J with its transport C^T J, which is the point.)
-During training J is resampled at every call (DGMC); in eval mode J is a fixed buffer indexed
-by node position, so inference is deterministic and a pair gives the same result whatever
-batch it is padded into. The paper's indicator function epsilon(S + D, tau) is applied only at
-inference (nope.matching); training uses the logits.
+The consensus (nope.consensus, after DGMC, Fey et al., ICLR 2020): for `consensus_steps`
+steps, random node colours J are transported to the mate graph by softmax(S), a small
+message-passing network Psi_2 on colours and edge lengths only compares the neighbourhoods
+on both sides, and an MLP turns their disagreement into the correction D, S <- S + D. In
+eval mode J is a fixed buffer, so inference is deterministic and a pair gives the same result
+whatever batch it is padded into. nope.consensus explains why this, not the paper's
+equation as written.
 
 Assignment heads (conf "head"): "sigmoid" (the paper's NOPE head) scores every pair
 independently with sigmoid(S + D), trained with balanced BCE; "dustbin" (SuperGlue/LightGlue
 style; the default and the shipped model's) appends a learnable dustbin score and normalizes
 with a dual softmax, or with log-space Sinkhorn when `sinkhorn_iters` > 0, trained with the
-matching NLL.
+matching NLL (nope.assignment).
 
-Low level (III-C). Index embeddings U[i] (eq. 8), bidirectional position-aware cross-attention
-(eqs. 9-10), attention-gate pooling (eqs. 11-13) and an MLP from both pooled embeddings to a
-translation [3] and a unit quaternion [4] (w, x, y, z). No sign is imposed on the quaternion;
-the loss is sign invariant.
+Low level (III-C, nope.pose_network). Index embeddings U[i] (eq. 8), bidirectional
+position-aware cross-attention (eqs. 9-10), attention-gate pooling (eqs. 11-13) and an MLP
+from both pooled embeddings to a translation [3] and a unit quaternion [4] (w, x, y, z). No
+sign is imposed on the quaternion; the loss is sign invariant.
 
 Two levels, two losses. By default L_low does not reach the encoder (`detach_pose_input`):
 the paper gives the levels separate losses, and the position term (metres^2, ~100 at the
@@ -59,9 +45,13 @@ Padding. Inside `forward` both graphs are padded to one length L = max(N, M, 1) 
 run through shared modules as one [2B x L] batch. Every softmax is masked, and a fully masked
 row gives zeros rather than NaN, so empty graphs are safe and padding never changes a result.
 
-This module is the network alone. The decisions made from its output (matches, overlap, the
-reported pose) are nope.predict's, checkpoints are nope.checkpoint's, and `NOPE.compile()`
-opts in to running the high level as a TorchScript trace for inference.
+The parts live in modules of their own: nope.layers (the masked softmax helpers, the graph
+encoder Psi and the position MLP), nope.consensus (the similarity S and the consensus D),
+nope.assignment (the dustbin head) and nope.pose_network (the low level). This module is the
+network as a whole, and the network alone: NOPE builds the parts from one conf and runs
+them. The decisions made from its output (matches, overlap, the reported pose) are
+nope.predict's, checkpoints are nope.checkpoint's, and `NOPE.compile()` opts in to running
+the high level as a TorchScript trace for inference.
 """
 
 from __future__ import annotations
@@ -75,403 +65,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-NEG = -1e4  # fill for masked logits: sigmoid and exp of it are exactly 0 in float32
-NEG_BIG = -1e9  # additive attention mask: far below any logit, yet finite (no inf - inf)
-
-
-def masked_softmax(logits: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
-    """Softmax over the entries where `mask` (broadcastable) is True; empty slices give 0."""
-    logits = logits.masked_fill(~mask, torch.finfo(logits.dtype).min)
-    return torch.softmax(logits, dim) * mask
-
-
-def masked_log_softmax(logits: Tensor, mask: Tensor, dim: int) -> Tensor:
-    """Log-softmax over the masked entries; masked entries are set to NEG."""
-    logits = logits.masked_fill(~mask, torch.finfo(logits.dtype).min)
-    return torch.log_softmax(logits, dim).masked_fill(~mask, NEG)
-
-
-def split_heads(x: Tensor, heads: int) -> Tensor:
-    """[B x N x (H*c)] -> [B x H x N x c]."""
-    b, n, d = x.shape
-    return x.view(b, n, heads, d // heads).transpose(1, 2)
-
-
-def merge_heads(x: Tensor) -> Tensor:
-    """[B x H x N x c] -> [B x N x (H*c)], the concatenation over heads of eq. 4."""
-    b, h, n, c = x.shape
-    return x.transpose(1, 2).reshape(b, n, h * c)
-
-
-class GraphAttention(nn.Module):
-    """One graph Transformer layer (eqs. 2-4) on a dense, masked neighbourhood.
-
-    alpha_ij = softmax_{j in N(i)} q_i . (k_j + W^e a_ij) / sqrt(d_head)
-    h_i     <- LayerNorm(W^h h_i + ||_heads sum_j alpha_ij (v_j + W^e a_ij))
-
-    As in PyG's TransformerConv the edge embedding is added to the keys and the values and
-    the softmax scale sits inside the exponent (eq. 3 puts sqrt(d) outside, which would make
-    alpha sum to 1/sqrt(d)). Because a_ij is a scalar and W^e is linear, W^e a_ij = a_ij w_e,
-    so both terms reduce to per-node dot products and the [B x N x N x d] edge tensor is
-    never built. W^e has no bias, as in PyG: a constant key offset cancels in the softmax.
-    """
-
-    def __init__(self, dim: int, heads: int, dropout: float) -> None:
-        super().__init__()
-        if dim % heads:
-            raise ValueError(f"dim {dim} is not divisible by {heads} heads")
-        self.heads = heads
-        self.qkv = nn.Linear(dim, 3 * dim)  # W^q, W^k, W^v
-        self.edge = nn.Linear(1, dim, bias=False)  # W^e
-        self.skip = nn.Linear(dim, dim)  # W^h
-        self.dropout = nn.Dropout(dropout)  # on the attention coefficients, as in PyG
-        self.norm = nn.LayerNorm(dim)
-
-    def forward(self, h: Tensor, a: Tensor, bias: Tensor) -> Tensor:
-        """h [B x N x d] -> [B x N x d], given the edge feature a [B x 1 x N x N] (scaled
-        lengths) and the additive mask bias [B x 1 x N x N] (0 on edges, NEG_BIG elsewhere).
-
-        The additive mask is exact for real nodes, which always have their self edge; the
-        rows of padded nodes become uniform attention that no real node ever reads.
-        """
-        b, n, d = h.shape
-        q, k, v = self.qkv(h).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        w_e = self.edge.weight.view(self.heads, 1, -1)  # [H x 1 x c]
-        q = q * q.shape[-1] ** -0.5
-        logits = q @ k.transpose(-1, -2) + a * (q * w_e).sum(-1, keepdim=True) + bias
-        attn = self.dropout(torch.softmax(logits, dim=-1))
-        message = attn @ v + (attn * a).sum(-1, keepdim=True) * w_e  # [B x H x N x c]
-        return self.norm(self.skip(h) + merge_heads(message))
-
-
-class FeedForward(nn.Module):
-    """Residual MLP with LayerNorm, applied node-wise after each attention layer."""
-
-    def __init__(self, dim: int, dropout: float, ratio: int = 2) -> None:
-        super().__init__()
-        self.mlp = nn.Sequential(
-            nn.Linear(dim, ratio * dim), nn.GELU(), nn.Dropout(dropout), nn.Linear(ratio * dim, dim)
-        )
-        self.norm = nn.LayerNorm(dim)
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.norm(x + self.mlp(x))
-
-
-class GraphEncoder(nn.Module):
-    """Psi: input projection, then `layers` x (graph attention + feed-forward)."""
-
-    def __init__(
-        self,
-        input_dim: int,
-        dim: int,
-        layers: int,
-        heads: int,
-        attention_dropout: float,
-        mlp_dropout: float,
-        edge_scale: float,
-        mlp_ratio: int = 2,
-    ) -> None:
-        super().__init__()
-        self.edge_scale = edge_scale  # metres; a fixed constant, so both graphs share one scale
-        self.input_proj = nn.Linear(input_dim, dim)
-        self.attention = nn.ModuleList(
-            [GraphAttention(dim, heads, attention_dropout) for _ in range(layers)]
-        )
-        self.ffn = nn.ModuleList(  # mlp_ratio 0: attention only, as in the paper's eq. 4
-            [
-                FeedForward(dim, mlp_dropout, mlp_ratio) if mlp_ratio else nn.Identity()
-                for _ in range(layers)
-            ]
-        )
-
-    def forward(
-        self,
-        x: Tensor,
-        adjacency: Tensor,
-        edge_mask: Tensor,
-        mask: Tensor,
-        extra: Tensor | None = None,
-    ) -> Tensor:
-        """x [B x N x D_in] (+ extra [B x N x d]) -> embeddings [B x N x d], 0 on padding."""
-        h = self.input_proj(x)
-        if extra is not None:
-            h = h + extra
-        a = (adjacency / self.edge_scale).unsqueeze(1)  # shared by all layers
-        bias = torch.zeros_like(a).masked_fill(~edge_mask.unsqueeze(1), NEG_BIG)
-        for attention, ffn in zip(self.attention, self.ffn):
-            h = ffn(attention(h, a, bias))
-        return h.masked_fill(~mask.unsqueeze(-1), 0.0)
-
-
-class PositionEncoder(nn.Module):
-    """Small MLP embedding of a node's 3D position in its observer's frame."""
-
-    def __init__(self, dim: int, scale: float) -> None:
-        super().__init__()
-        self.scale = scale  # metres; a fixed constant so both frames share one scale
-        self.mlp = nn.Sequential(nn.Linear(3, 64), nn.ReLU(), nn.Linear(64, dim))
-
-    def forward(self, positions: Tensor) -> Tensor:
-        """[B x N x 3] -> [B x N x d]."""
-        return self.mlp(positions / self.scale)
-
-
-class Similarity(nn.Module):
-    """S_ij = <W h_i, W h'_j> / sqrt(d) + b (eq. 5 with a learned projection and bias).
-
-    The encoder ends in LayerNorm, so every embedding has norm about sqrt(d): raw dot
-    products would be O(d) (up to 256) and saturate the sigmoid and the consensus softmax at
-    initialisation, killing their gradients. Dividing by sqrt(d), as in scaled dot-product
-    attention, keeps the initial logits O(1). The scalar bias lets the decision boundary
-    sigmoid = 0.5 move without distorting the embedding geometry.
-    """
-
-    def __init__(self, dim: int) -> None:
-        super().__init__()
-        self.proj = nn.Linear(dim, dim)
-        self.bias = nn.Parameter(torch.zeros(()))
-
-    def forward(self, h0: Tensor, h1: Tensor) -> Tensor:
-        """h0 [B x N x d], h1 [B x M x d] -> S [B x N x M]."""
-        p0, p1 = self.proj(h0), self.proj(h1)
-        return p0 @ p1.transpose(-1, -2) * p0.shape[-1] ** -0.5 + self.bias
-
-
-class ConsensusConv(nn.Module):
-    """One Psi_2 layer: x_i <- ReLU(W_1 x_i + W_2 sum_j k(a_ij) x_j / deg(i)).
-
-    DGMC's RelCNN (root weight plus mean over neighbours) with a learned edge-length gate
-    k(a) = sigmoid(w a + b). Psi_2 only has to spread random node colours over each
-    neighbourhood, so a cheap sum-aggregation suits it better than attention, whose
-    queries would be random; it runs 3 x 2 times per forward, so its op count matters.
-    """
-
-    def __init__(self, in_dim: int, out_dim: int) -> None:
-        super().__init__()
-        self.root = nn.Linear(in_dim, out_dim)  # W_1
-        self.neighbour = nn.Linear(in_dim, out_dim, bias=False)  # W_2
-        self.gate = nn.Linear(1, 1)  # k(a)
-
-    def weights(self, a: Tensor, neighbours: Tensor) -> Tensor:
-        """Aggregation weights [B x N x N] from scaled lengths a and the neighbour mask."""
-        k = torch.sigmoid(self.gate(a.unsqueeze(-1)).squeeze(-1)) * neighbours
-        return k / neighbours.sum(-1, keepdim=True).clamp(min=1)
-
-    def forward(self, x: Tensor, weights: Tensor) -> Tensor:
-        """x [B x N x c_in] -> [B x N x c_out]."""
-        return torch.relu(self.root(x) + self.neighbour(weights @ x))
-
-
-class ConsensusNet(nn.Module):
-    """Psi_2: a few ConsensusConv layers on random node colours and edge lengths only."""
-
-    def __init__(self, in_dim: int, dim: int, layers: int, edge_scale: float) -> None:
-        super().__init__()
-        self.edge_scale = edge_scale
-        dims = [in_dim] + [dim] * layers
-        self.layers = nn.ModuleList([ConsensusConv(i, o) for i, o in zip(dims[:-1], dims[1:])])
-
-    def prepare(self, adjacency: Tensor, edge_mask: Tensor) -> list[Tensor]:
-        """Per-layer aggregation weights; the graphs do not change across consensus steps."""
-        eye = torch.eye(adjacency.shape[-1], dtype=torch.bool, device=adjacency.device)
-        neighbours = (edge_mask & ~eye).to(adjacency.dtype)
-        return [layer.weights(adjacency / self.edge_scale, neighbours) for layer in self.layers]
-
-    def forward(self, x: Tensor, weights: list[Tensor]) -> Tensor:
-        for layer, w in zip(self.layers, weights):
-            x = layer(x, w)
-        return x
-
-
-class GraphConsensus(nn.Module):
-    """DGMC neighbourhood consensus: S <- S + MLP(Psi_2(J) - Psi_2(softmax(S)^T J))."""
-
-    def __init__(
-        self, psi_2: ConsensusNet, rnd_dim: int, out_dim: int, steps: int, max_nodes: int, seed: int
-    ) -> None:
-        super().__init__()
-        self.psi_2, self.rnd_dim, self.steps = psi_2, rnd_dim, steps
-        # MLP(o_i - o'_j): its first layer is linear, so it is applied to o and o' separately
-        # and only the ReLU and the output layer see the [B x N x M x r'] difference tensor.
-        self.mlp_in = nn.Linear(out_dim, out_dim)
-        self.mlp_out = nn.Linear(out_dim, 1)
-        # Not saved in checkpoints: it is a pure function of the seed (kept in the conf), so
-        # a half-precision checkpoint cannot round it and old checkpoints stay loadable.
-        generator = torch.Generator().manual_seed(seed)
-        indicators = torch.randn(steps, max_nodes, rnd_dim, generator=generator)
-        self.register_buffer("eval_indicators", indicators, persistent=False)
-
-    def indicators(self, b: int, n: int, like: Tensor) -> Tensor:
-        """Random node colours J [steps x B x N x r]: fresh when training, a fixed buffer in
-        eval."""
-        if self.training:  # one draw per step, as the steps would make them
-            shape, dtype, device = (b, n, self.rnd_dim), like.dtype, like.device
-            draws = [torch.randn(shape, dtype=dtype, device=device) for _ in range(self.steps)]
-            return torch.stack(draws)
-        return self.eval_indicators[:, :n].to(like.dtype).unsqueeze(1).expand(-1, b, n, -1)
-
-    def forward(self, s: Tensor, graph: dict[str, Tensor]) -> Tensor:
-        """s [B x L x L] logits; graph holds [2B x ...] adjacency, edge_mask, mask (ego first)."""
-        if self.steps == 0:
-            return s
-        b, n, _ = s.shape
-        mask0, mask1 = graph["mask"].chunk(2)  # ego, mate (chunk: traceable, split(b) is not)
-        pair_mask = mask0.unsqueeze(-1) & mask1.unsqueeze(-2)
-        off_pairs = ~pair_mask
-        weights = self.psi_2.prepare(graph["adjacency"], graph["edge_mask"])
-        # What no step changes, made once: every step's colours, the MLP's first weight
-        colours = self.indicators(b, n, s) * mask0.unsqueeze(-1)  # [steps x B x N x r]
-        w_in = self.mlp_in.weight.T
-        for j0 in colours.unbind(0):  # [B x N x r]
-            correspondence = masked_softmax(s, pair_mask, dim=-1)  # [B x N x M]
-            j1 = correspondence.transpose(-1, -2) @ j0  # [B x M x r]
-            o0, o1 = self.psi_2(torch.cat([j0, j1]), weights).chunk(2)
-            diff = self.mlp_in(o0).unsqueeze(2) - (o1 @ w_in).unsqueeze(1)
-            # In place: the [B x N x M x r'] tensor dominates the cost on large batches.
-            delta = self.mlp_out(F.relu(diff, inplace=True)).squeeze(-1)  # [B x N x M]
-            s = s + delta.masked_fill(off_pairs, 0.0)
-        return s
-
-
-class DustbinAssignment(nn.Module):
-    """SuperGlue/LightGlue-style head: a learnable dustbin score, then normalization.
-
-    Returns log assignment probabilities [B x (N+1) x (M+1)]; row N and column M are the
-    dustbins. With `sinkhorn_iters` = 0 the normalization is a dual softmax (the product of
-    the row and column softmaxes of the augmented matrix, cheap and exact under padding);
-    otherwise it is SuperGlue's log-space optimal transport.
-    """
-
-    def __init__(self, sinkhorn_iters: int) -> None:
-        super().__init__()
-        self.iters = sinkhorn_iters
-        self.dustbin = nn.Parameter(torch.tensor(1.0))  # SuperGlue's initial value
-
-    def forward(self, s: Tensor, mask0: Tensor, mask1: Tensor) -> Tensor:
-        """s [B x N x M], mask0 [B x N], mask1 [B x M] -> [B x N+1 x M+1] log probabilities."""
-        b, n, m = s.shape
-        z = torch.cat([s, self.dustbin.expand(b, n, 1)], dim=-1)
-        z = torch.cat([z, self.dustbin.expand(b, 1, m + 1)], dim=1)
-        valid0 = F.pad(mask0, (0, 1), value=True)  # [B x N+1], the dustbin row is always valid
-        valid1 = F.pad(mask1, (0, 1), value=True)
-        valid = valid0.unsqueeze(-1) & valid1.unsqueeze(-2)
-        if self.iters == 0:
-            rows = masked_log_softmax(z, valid, dim=-1)
-            cols = masked_log_softmax(z, valid, dim=-2)
-            out = F.pad(rows[:, :n, :m] + cols[:, :n, :m], (0, 1, 0, 1), value=0.0)
-            out[:, :n, m] = rows[:, :n, m]
-            out[:, n, :m] = cols[:, n, :m]
-            return out.masked_fill(~valid, NEG)
-        return log_optimal_transport(z.masked_fill(~valid, NEG), mask0, mask1, self.iters, valid)
-
-
-def log_optimal_transport(
-    z: Tensor, mask0: Tensor, mask1: Tensor, iters: int, valid: Tensor
-) -> Tensor:
-    """SuperGlue's Sinkhorn in log space on the augmented [B x N+1 x M+1] scores.
-
-    Marginals are 1 per real node and (other side's count) for the dustbins, all divided by
-    N + M. Padded rows and columns get mass ~0 (log NEG) and scores NEG, so their exp
-    underflows to exactly 0 and they cannot influence real entries.
-    """
-    n = mask0.sum(-1, keepdim=True).to(z.dtype)  # [B x 1]
-    m = mask1.sum(-1, keepdim=True).to(z.dtype)
-    norm = -(n + m).clamp(min=1).log()  # [B x 1]
-
-    def marginal(mask: Tensor, other: Tensor) -> Tensor:
-        """log masses: norm per real node, log(other) + norm for the dustbin, NEG if none."""
-        real = torch.where(mask, norm, NEG)
-        dustbin = torch.where(other > 0, other.clamp(min=1).log() + norm, NEG)
-        return torch.cat([real, dustbin], dim=-1)
-
-    log_mu, log_nu = marginal(mask0, m), marginal(mask1, n)
-    u, v = torch.zeros_like(log_mu), torch.zeros_like(log_nu)
-    for _ in range(iters):
-        u = log_mu - torch.logsumexp(z + v.unsqueeze(1), dim=2)
-        v = log_nu - torch.logsumexp(z + u.unsqueeze(2), dim=1)
-    out = z + u.unsqueeze(2) + v.unsqueeze(1) - norm.unsqueeze(-1)
-    return out.masked_fill(~valid, NEG)
-
-
-class CrossBlock(nn.Module):
-    """Position-aware cross-attention (eqs. 9-10): x <- LayerNorm(x + MLP(CrossAttn(x, y)))."""
-
-    def __init__(self, dim: int, heads: int, dropout: float, ratio: int = 2) -> None:
-        super().__init__()
-        self.heads = heads
-        self.q = nn.Linear(dim, dim)  # W^Q
-        self.kv = nn.Linear(dim, 2 * dim)  # W^K, W^V
-        self.mlp = nn.Sequential(
-            nn.Linear(dim, ratio * dim), nn.GELU(), nn.Dropout(dropout), nn.Linear(ratio * dim, dim)
-        )
-        self.norm = nn.LayerNorm(dim)
-
-    def forward(self, x: Tensor, y: Tensor, y_mask: Tensor) -> Tensor:
-        """x [B x N x d] attends to y [B x M x d] (valid where y_mask [B x M]) -> [B x N x d].
-
-        Eq. 10 writes the values as H W^V of the querying graph; cross-attention weights
-        index the other graph's nodes, so the values must come from y (as implemented).
-        """
-        q = split_heads(self.q(x), self.heads)
-        k, v = (split_heads(t, self.heads) for t in self.kv(y).chunk(2, dim=-1))
-        logits = q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5
-        attn = masked_softmax(logits, y_mask[:, None, None, :])
-        return self.norm(x + self.mlp(merge_heads(attn @ v)))
-
-
-class AttentionGatePool(nn.Module):
-    """Attention-gate pooling (eqs. 11-13): self-attention, gate MLP, softmax, weighted sum."""
-
-    def __init__(self, dim: int) -> None:
-        super().__init__()
-        self.qkv = nn.Linear(dim, 3 * dim)
-        self.gate = nn.Sequential(nn.Linear(dim, dim // 2), nn.ReLU(), nn.Linear(dim // 2, 1))
-
-    def forward(self, h: Tensor, mask: Tensor) -> Tensor:
-        """h [B x N x d], mask [B x N] -> pooled [B x d]; an empty graph pools to 0."""
-        q, k, v = self.qkv(h).chunk(3, dim=-1)
-        attn = masked_softmax(q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5, mask.unsqueeze(1))
-        weighted = attn @ v  # eq. 11
-        g = masked_softmax(self.gate(weighted).squeeze(-1), mask)  # eq. 12, over valid nodes
-        return (g.unsqueeze(-1) * h).sum(1)  # eq. 13
-
-
-class PoseNetwork(nn.Module):
-    """Low-level network: U[i] (+ position MLP), cross-attention, pooling, pose MLP."""
-
-    def __init__(self, conf: SimpleNamespace) -> None:
-        super().__init__()
-        d = conf.dim
-        self.index_embed = nn.Embedding(conf.max_nodes, d)  # U of eq. 8
-        self.positions = PositionEncoder(d, conf.position_scale) if conf.pose_positions else None
-        self.layers = nn.ModuleList(
-            [
-                CrossBlock(d, conf.pose_heads, conf.pose_dropout, max(conf.mlp_ratio, 1))
-                for _ in range(conf.pose_layers)
-            ]
-        )
-        self.pool = AttentionGatePool(d)
-        self.head = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU(), nn.Linear(d, 7))
-        self.translation_scale = conf.translation_scale
-        with torch.no_grad():  # start at the identity rotation rather than a random one
-            self.head[-1].bias[3:] = torch.tensor([1.0, 0.0, 0.0, 0.0])
-
-    def forward(self, h: Tensor, positions: Tensor, mask: Tensor) -> dict[str, Tensor]:
-        """h [2B x L x d], positions [2B x L x 3], mask [2B x L] (ego first, then mate)."""
-        b = h.shape[0] // 2
-        x = h + self.index_embed.weight[: h.shape[1]]  # H^ = H + P, eq. 8
-        if self.positions is not None:
-            x = x + self.positions(positions)
-        swap = torch.cat([torch.arange(b, 2 * b), torch.arange(b)]).to(h.device)
-        for layer in self.layers:  # ego->mate and mate->ego at once, from the same input
-            x = layer(x, x[swap], mask[swap])
-        pooled = self.pool(x, mask)  # [2B x d]
-        out = self.head(torch.cat([pooled[:b], pooled[b:]], dim=-1))  # [B x 7]
-        return {
-            "pose_t": out[:, :3] * self.translation_scale,
-            "pose_q": F.normalize(out[:, 3:], dim=-1, eps=1e-8),
-        }
+from nope.assignment import DustbinAssignment
+from nope.consensus import ConsensusNet, GraphConsensus, Similarity
+from nope.layers import NEG, GraphEncoder, PositionEncoder
+from nope.pose_network import PoseNetwork
 
 
 class _HighLevel(nn.Module):

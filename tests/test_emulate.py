@@ -1,4 +1,4 @@
-"""The emulator: ground-truth plumbing, the report, and whole runs as real processes.
+"""The emulator: the ego's tracking, the report, and whole runs as real processes.
 
 The runs start `python -m v2x emulate ...` in a process group of its own, so a test
 can send Ctrl-C to it as a terminal would (to the whole group), and can check afterwards
@@ -26,8 +26,8 @@ from nope.graph import ObservationGraph
 from nope.pose import relative_pose
 from nope.tracking import TrackerConfig
 from v2x.cli import main
-from v2x.ego import ground_truth, snapshot
 from v2x.ego_tracking import EgoTracking
+from v2x.ego_truth import ground_truth, snapshot
 from v2x.emulator.options import EmulateOptions
 from v2x.emulator.report import Report, max_window_bytes, parts_dir_for, summary_text
 from v2x.inference_worker import PairResult
@@ -40,41 +40,6 @@ RUN_TIMEOUT_S = 120
 
 
 # ------------------------------------------------------------------ no processes
-
-
-def test_snapshot_detects_like_a_fresh_world():
-    world = World(None, SEED)
-    world.step(20)
-    frozen = snapshot(world)
-    world.step(7)  # the original moves on; the snapshot must not
-    fresh = World(None, SEED)
-    fresh.step(20)
-    assert frozen.step_index == 20
-    for vehicle in range(5):
-        a, b = frozen.detect(vehicle), fresh.detect(vehicle)
-        np.testing.assert_array_equal(a.ids, b.ids)
-        np.testing.assert_array_equal(frozen.vehicle_pose(vehicle), fresh.vehicle_pose(vehicle))
-
-
-def test_ground_truth_follows_the_nodes_the_codec_kept():
-    world = World(None, SEED)
-    world.step(10)
-    own, mate = world.observe(0), world.observe(1)
-    data = codec.encode(mate.graph, budget=1200, sender_id=1, timestamp_ns=10 * 10**8)
-    packet = codec.decode(data)
-    assert packet.dropped  # the budget forces the codec to drop nodes
-    truth = ground_truth(snapshot(world), own, 1, packet, max_nodes=128)
-    assert truth is not None
-    kept_ids = mate.object_ids[packet.node_index]
-    for i, j in truth.matches:
-        assert own.object_ids[i] == kept_ids[j] >= 0
-    expected = {(i, j) for i in range(len(own.object_ids)) for j in range(len(kept_ids))}
-    expected = {(i, j) for i, j in expected if own.object_ids[i] == kept_ids[j] >= 0}
-    assert {tuple(m) for m in truth.matches.tolist()} == expected
-    assert truth.overlap == bool(expected)
-    # A packet of another world (node count differs) is refused, not scored wrongly.
-    other = codec.decode(codec.encode(mate.graph.subgraph(np.arange(2)), sender_id=1))
-    assert ground_truth(snapshot(world), own, 1, other, max_nodes=128) is None
 
 
 def test_max_window_bytes():

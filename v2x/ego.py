@@ -10,18 +10,10 @@ logged as "rejected", and never decoded or scored.
 
 The ego is connected vehicle k. It steps its own copy of the world in lockstep with real
 time (the vehicles' schedule) and keeps, for the last `history_steps` steps, its own
-observation and a frozen snapshot of the world (`snapshot`). A packet says when it was
-captured (`v2x.runtime.step_of`), so the ego pairs it with its own observation of that same
-step, and the snapshot of that step gives the ground truth:
-
-- the teammate's true object ids come from `snapshot.detect(teammate)`, the same seeded
-  detections the teammate made, in the same order; `packet.node_index` maps the nodes the
-  codec kept back to them;
-- a true match is an (ego node, teammate node) pair with the same object id (false
-  positives have id -1 and match nothing); a pair overlaps when it has a true match, over
-  the nodes the model actually sees;
-- the true relative pose is the teammate's pose in the ego's frame, from
-  `vehicle_pose` of both at that step.
+observation and a frozen snapshot of the world (v2x.ego_truth.snapshot). A packet says when
+it was captured (`v2x.runtime.step_of`), so the ego pairs it with its own observation of
+that same step, and the snapshot of that step gives the ground truth the pair is scored
+against (v2x.ego_truth explains how).
 
 Two processes. NOPE runs in an inference worker (`InferenceWorker`), a process of its own
 at a lower priority that receives batches of graph pairs through a pipe and answers with
@@ -47,7 +39,6 @@ teammate; every step it logs a "track" event per tracked teammate.
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 import queue
@@ -56,17 +47,16 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import zenoh
 
 from codec import DecodeError, Packet, decode
 from codec.envelope import Rejected
 from codec.principals import ego_name
-from nope.geometry import rotation_error_deg, translation_error
 from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
 from v2x.ego_tracking import EgoTracking
+from v2x.ego_truth import Truth, ground_truth, score, snapshot
 from v2x.inference_worker import BatchResult, InferenceWorker, PairResult, WorkerError
 from v2x.runtime import (
     Control,
@@ -110,46 +100,6 @@ class EgoConfig:
     # while inference is the elastic load (it skips the pairs it has no time for), so on a
     # busy machine the worker yields the cores to them.
     nice: int = 5
-
-
-def snapshot(world: World) -> World:
-    """A frozen copy of the world at its current step, for `detect` and `vehicle_pose` later.
-
-    World caches the objects and the vehicle poses of the current step (both freshly built
-    arrays) until the next step(); a shallow copy taken with those caches filled keeps
-    them, and its step index, while the original moves on. Never step a snapshot: it shares
-    the traffic state with the original. tests/test_emulate.py checks that a snapshot
-    detects exactly what a fresh world stepped to the same step detects.
-    """
-    world.objects()
-    world.vehicle_state(0)
-    return copy.copy(world)
-
-
-@dataclass
-class Truth:
-    matches: np.ndarray  # [K x 2] (ego node, teammate node) of the same object
-    overlap: bool
-    pose: np.ndarray  # [7] teammate pose in the ego frame
-
-
-def ground_truth(
-    past: World, own: Observation, mate: int, packet: Packet, max_nodes: int
-) -> Truth | None:
-    """Truth for one pair at the snapshot's step; None when the packet does not fit it.
-
-    A packet whose original node count differs from the teammate's detections at that step
-    did not come from this world (another seed or config, or a forged sender id).
-    """
-    found = past.detect(mate)
-    if len(found.ids) != packet.original_num_nodes:
-        return None
-    mate_ids = np.asarray(found.ids)[packet.node_index][:max_nodes]
-    ego_ids = np.asarray(own.object_ids)[:max_nodes]  # the model sees the first max_nodes
-    same = (ego_ids[:, None] == mate_ids[None, :]) & (ego_ids[:, None] >= 0)
-    matches = np.argwhere(same).astype(np.int64).reshape(-1, 2)
-    pose = relative_pose(past.vehicle_pose(own.vehicle), past.vehicle_pose(mate))
-    return Truth(matches, bool(len(matches)), pose)
 
 
 @dataclass(slots=True)
@@ -496,19 +446,14 @@ class Ego:
         prediction: PairResult,
         result: BatchResult,
     ) -> None:
-        counts = MatchCounts()
-        counts.add(prediction.matches, truth.matches)
+        scored = score(truth, prediction.matches, prediction.overlap, prediction.pose)
+        counts = scored.counts
         self.stats.counts.tp += counts.tp
         self.stats.counts.fp += counts.fp
         self.stats.counts.fn += counts.fn
         overlap = prediction.overlap
         self.stats.pairs += 1
         self.stats.overlap_correct += overlap == truth.overlap
-        pose = prediction.pose
-        pe = re = None
-        if truth.overlap and overlap and np.isfinite(pose).all():
-            pe = float(translation_error(pose, truth.pose))
-            re = float(rotation_error_deg(pose, truth.pose))
         assert self.clock is not None
         age = self.clock.now() - w.step / self.world.config.hz  # when scored
         tracked = self.tracking.decide(
@@ -533,8 +478,8 @@ class Ego:
             tp=counts.tp,
             fp=counts.fp,
             fn=counts.fn,
-            pe_m=pe,
-            re_deg=re,
+            pe_m=scored.pe_m,
+            re_deg=scored.re_deg,
             pose_source=prediction.pose_source,
             batch=len(result.pairs),
             infer_s=result.seconds,
