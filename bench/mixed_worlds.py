@@ -120,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=list(EVAL_SEEDS))
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--time-limit", type=float, default=42.0, help="training minutes")
+    parser.add_argument("--threads", type=int, help="torch threads of the training")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -150,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             command = [sys.executable, "-m", "v2x", "train", "--data", str(merged)]
             command += ["--out", str(scratch / "mixed-train.pt"), "--epochs", "11"]
             command += ["--time-limit", str(args.time_limit), "--export", checkpoint]
+            if args.threads:
+                command += ["--threads", str(args.threads)]
             print("training:", " ".join(command), flush=True)
             subprocess.run(command, check=True)
         result["checkpoint"] = checkpoint

@@ -296,3 +296,20 @@ def test_tracking_draws_tracks_that_cross_overlap_first():
     records = [record(1.0), record(0.5), record(0.5, single=False), record(0.3), record(0.6)]
     assert tracking.pick_tracks(records, 2) == [1, 4]  # evenly spaced over 1, 3, 4
     assert tracking.pick_tracks(records, 4) == [0, 1, 3, 4]  # then the others, in order
+
+
+def test_sumo_worlds(tmp_path):
+    pytest.importorskip("libsumo")
+    from bench import sumo_worlds
+
+    worlds = ["builtin", "sumo:grid"]
+    argv = ["--out", str(tmp_path), "--quick", "--worlds", *worlds, "--workers", "1"]
+    assert sumo_worlds.main(argv) == 0
+    result = json.loads((tmp_path / "sumo_worlds.json").read_text())
+    assert list(result["speed"]) == worlds and list(result["accuracy"]) == worlds
+    for world in worlds:
+        assert result["speed"][world]["observe_ms_per_vehicle"] > 0
+        (run,) = result["accuracy"][world]["runs"]
+        assert run["test_pairs"] > 0 and 0 <= run["f1"] <= 1
+        assert result["accuracy"][world]["summary"]["f1"]["mean"] == run["f1"]
+    assert cv2.imread(str(tmp_path / "sumo_worlds.png")) is not None
