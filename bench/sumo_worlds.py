@@ -28,7 +28,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from bench.plots import colour, figure, print_machine, save, write_json
+from bench.plots import figure, print_machine, save, write_json
 from v2x.pairs import generate
 from v2x.world import DatasetConfig, World, WorldConfig
 
@@ -36,6 +36,8 @@ WORLDS = ("builtin", "sumo:grid", "sumo:spider", "sumo:random", "sumo:highway")
 SEEDS = (51, 52, 53)  # never used in development
 METRICS = ("f1", "overlap_accuracy", "nda", "pe_median_m", "re_median_deg", "pose_recall_2m_5deg")
 SPEED_VEHICLES = 8
+# one colour per world (the cost panel uses greys: its colours mean cost parts, not worlds)
+WORLD_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#d62728", "#8c564b")
 
 
 def speed(world_spec: str, frames: int) -> dict[str, float]:
@@ -109,7 +111,8 @@ def plot(result: dict, path: Path) -> Path:
         low = [m - (stats[k]["min"] or 0.0) for m, k in zip(means, shown)]
         high = [(stats[k]["max"] or 0.0) - m for m, k in zip(means, shown)]
         xs = [k + (w - (len(worlds) - 1) / 2) * width for k in range(len(shown))]
-        left.bar(xs, means, width, yerr=[low, high], capsize=2, color=colour(name, w), label=name)
+        shade = WORLD_COLOURS[w % len(WORLD_COLOURS)]
+        left.bar(xs, means, width, yerr=[low, high], capsize=2, color=shade, label=name)
     left.set_xticks(range(len(shown)), ["F1", "overlap acc.", "NDA", "pose recall\n2 m, 5°"])
     left.set_ylim(0, 1.05)
     left.set_ylabel("share (mean over seeds, range as whiskers)")
@@ -119,17 +122,16 @@ def plot(result: dict, path: Path) -> Path:
     step = [result["speed"][n]["step_ms"] for n in names]
     observe = [result["speed"][n]["observe_ms_per_vehicle"] for n in names]
     xs = range(len(names))
-    right.bar([x - 0.2 for x in xs], step, 0.4, color=colour("step", 0), label="world step")
-    right.bar(
-        [x + 0.2 for x in xs],
-        observe,
-        0.4,
-        color=colour("observe", 1),
-        label="observe, per vehicle",
-    )
+    right.bar([x - 0.2 for x in xs], step, 0.4, color="0.3", label="world step")
+    right.bar([x + 0.2 for x in xs], observe, 0.4, color="0.7", label="observe, per vehicle")
     right.set_xticks(list(xs), names, rotation=30, ha="right")
     right.set_ylabel("ms per frame (median)")
-    right.set_title(f"Cost per frame ({SPEED_VEHICLES} connected vehicles)")
+    load = result["machine"].get("load_average")
+    right.set_title(
+        f"Cost per frame ({SPEED_VEHICLES} connected vehicles)\nload average {load[0]:.1f}"
+        if load
+        else f"Cost per frame ({SPEED_VEHICLES} connected vehicles)"
+    )
     right.legend()
     return save(fig, path)
 
@@ -143,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=100, help="frames of the speed test")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--quick", action="store_true", help="2 worlds, 1 seed, 300 pairs")
+    parser.add_argument("--speed-only", action="store_true", help="only the cost per frame")
     args = parser.parse_args(argv)
     if args.quick:
         args.worlds, args.seeds, args.pairs, args.frames = args.worlds[:2], args.seeds[:1], 300, 10
@@ -158,6 +161,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{row['nodes_per_view']:.1f} nodes per view",
             flush=True,
         )
+    if args.speed_only:
+        result["load_average_end"] = os.getloadavg()
+        print(f"wrote {write_json(out / 'sumo_worlds_speed.json', result)}")
+        return 0
     scratch = Path(tempfile.mkdtemp(prefix="v2x-sumo-worlds-"))
     result["accuracy"] = {}
     try:
