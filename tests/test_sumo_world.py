@@ -91,9 +91,12 @@ def test_a_sumo_world_steps_deterministically(scenario):
     assert digests(config, 4, 20) != first  # another seed is another world
 
 
-def test_two_instances_agree_step_by_step(scenario):
-    """libsumo runs one simulation per process: the other instance runs in a child."""
-    config = sumo_config(scenario)
+@pytest.mark.parametrize("shipped", [False, True])
+def test_two_instances_agree_step_by_step(scenario, shipped):
+    """libsumo runs one simulation per process: the other instance runs in a child, whose
+    Python hash seed differs. The shipped highway with 24 connected vehicles makes some
+    wait for room and start elsewhere, where a set's order once made copies differ."""
+    config = WorldConfig(backend="sumo:highway") if shipped else sumo_config(scenario)
     with mp.get_context("spawn").Pool(1) as pool:
         theirs = pool.apply(digests, (config, 5, 30))
     assert digests(config, 5, 30) == theirs

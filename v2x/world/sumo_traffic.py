@@ -165,11 +165,15 @@ class SumoTraffic:
         waited = dict.fromkeys(self.connected, 0.0)
         for _ in range(int(round(INSERT_TIMEOUT_S / self.dt))):
             present = set(sumo.vehicle.getIDList())
-            for name in present.intersection(self.connected):
-                self._extend(name)  # the first ones must not arrive while others wait
-            if all(name in present for name in self.connected):
+            # In the connected vehicles' order, never a set's: a set's order changes with
+            # Python's hash seed, and the random routes drawn here would follow it.
+            waiting = [name for name in self.connected if name not in present]
+            for name in self.connected:
+                if name in present:
+                    self._extend(name)  # the first ones must not arrive while others wait
+            if not waiting:
                 return
-            for name in set(self.connected) - present:
+            for name in waiting:
                 waited[name] += self.dt
                 if waited[name] >= INSERT_RETRY_S:  # its first edge stays full: elsewhere
                     sumo.vehicle.remove(name)
