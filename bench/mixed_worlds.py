@@ -39,6 +39,11 @@ SHIPPED_TRAIN_PAIRS = 27_249  # the shipped model's training pairs (docs/model.m
 SCENARIOS = ("grid", "spider", "random", "highway")
 TRAIN_SEED = 71  # the SUMO training datasets' seed; evaluation seeds differ
 EVAL_SEEDS = (81, 82, 83)
+TITLES = {
+    "f1": "F1",
+    "overlap_accuracy": "overlap accuracy",
+    "pose_recall_2m_5deg": "pose recall (2 m, 5°)",
+}
 
 
 def dataset(world: str, pairs: int, seed: int, out: Path, workers: int) -> Path:
@@ -104,7 +109,7 @@ def plot(result: dict, path: Path) -> Path:
             ax.bar(xs, means, 0.38, yerr=err, capsize=2, color=colour(model, m), label=model)
         ax.set_xticks(range(len(sets)), sets, rotation=30, ha="right")
         ax.set_ylim(0, 1.05)
-        ax.set_title(key.replace("_", " "))
+        ax.set_title(TITLES[key])
     axes[0].set_ylabel("held-out towns: mean over seeds (range)")
     axes[0].legend(title=f"left out: {result['left_out']}")
     return save(fig, path)
