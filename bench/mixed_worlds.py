@@ -26,14 +26,11 @@ import shutil
 import subprocess
 import sys
 import tempfile
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from bench.plots import colour, figure, print_machine, save, write_json
-from bench.sumo_worlds import METRICS, summary
-from v2x.pairs import generate
-from v2x.world import DatasetConfig
+from bench.sumo_worlds import METRICS, dataset, summary
 
 SHIPPED_TRAIN_PAIRS = 27_249  # the shipped model's training pairs (docs/model.md)
 SCENARIOS = ("grid", "spider", "random", "highway")
@@ -44,12 +41,6 @@ TITLES = {
     "overlap_accuracy": "overlap accuracy",
     "pose_recall_2m_5deg": "pose recall (2 m, 5°)",
 }
-
-
-def dataset(world: str, pairs: int, seed: int, out: Path, workers: int) -> Path:
-    config = DatasetConfig()
-    config = replace(config, world=replace(config.world, backend=world))
-    return generate(config, out, pairs, seed, workers=workers)
 
 
 def merge(sources: list[tuple[Path, int]], out: Path) -> Path:

@@ -69,15 +69,20 @@ def speed(world_spec: str, frames: int) -> dict[str, float]:
     }
 
 
+def dataset(world: str, pairs: int, seed: int, out: Path, workers: int) -> Path:
+    """A fresh dataset of `world` (as `v2x dataset --world`) in `out`."""
+    config = DatasetConfig()
+    config = replace(config, world=replace(config.world, backend=world))
+    return generate(config, out, pairs, seed, workers=workers)
+
+
 def accuracy(world_spec: str, pairs: int, seed: int, scratch: Path, workers: int) -> dict:
     """The shipped model on a fresh dataset's test split of one world and seed."""
     from v2x.over_codec import evaluate_checkpoint
 
-    config = DatasetConfig()
-    config = replace(config, world=replace(config.world, backend=world_spec))
     data = scratch / f"{world_spec.replace(':', '-')}-{seed}"
     began = time.perf_counter()
-    generate(config, data, pairs, seed, workers=workers)
+    dataset(world_spec, pairs, seed, data, workers)
     generate_s = time.perf_counter() - began
     result = evaluate_checkpoint(str(data), sweep=False)
     shutil.rmtree(data, ignore_errors=True)
