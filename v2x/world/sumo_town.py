@@ -89,10 +89,18 @@ class Occupancy:
         cv2.fillPoly(self.grid, [self._cells(polygon)], 1)
 
     def free(self, polygon: np.ndarray) -> bool:
-        mask = np.zeros_like(self.grid)
-        cv2.fillPoly(mask, [self._cells(polygon)], 1)
+        """Does the polygon cover some cells, none of them taken? (Drawn into a mask of its
+        bounding box only: a whole-grid mask per building cost most of a town's build.)"""
+        cells = self._cells(polygon)
+        low = np.maximum(cells.min(axis=0), 0)
+        high = np.minimum(cells.max(axis=0) + 1, self.grid.shape[::-1])
+        if np.any(high <= low):
+            return False
+        mask = np.zeros((high[1] - low[1], high[0] - low[0]), np.uint8)
+        cv2.fillPoly(mask, [cells - low], 1)
         inside = mask.astype(bool)
-        return bool(inside.any()) and not bool(self.grid[inside].any())
+        window = self.grid[low[1] : high[1], low[0] : high[0]]
+        return bool(inside.any()) and not bool(window[inside].any())
 
 
 def rectangle(centre: np.ndarray, half_length: float, half_width: float, yaw: float) -> np.ndarray:
