@@ -49,7 +49,6 @@ class Road:
 
     edge_id: str
     outer: np.ndarray  # [P x 2] the right-hand boundary of its lanes (sidewalk included)
-    kerb: np.ndarray  # [P x 2] the right-hand boundary of its rightmost vehicle lane
     lanes: list[tuple[np.ndarray, float]]  # (centre line [P x 2], width m) per lane
     speed: float  # m/s, its fastest lane's limit
     sidewalk: bool  # it has a lane only pedestrians use
@@ -178,18 +177,15 @@ def read_network(path: Path, needs_sidewalks: bool = False) -> RoadNetwork:
     roads = []
     for edge, lanes in raw:
         allow = [_allows(lane) for lane in lanes]
-        vehicle = [k for k, classes in enumerate(allow) if "passenger" in classes]
-        if not vehicle:
+        if not any("passenger" in classes for classes in allow):
             continue
         shapes = [(_polyline(lane.get("shape")), float(lane.get("width", 3.2))) for lane in lanes]
         rightmost, width = shapes[0]
-        kerb_line, kerb_width = shapes[vehicle[0]]
         sidewalk = any(classes == {"pedestrian"} for classes in allow)
         roads.append(
             Road(
                 edge.get("id"),
                 offset_right(rightmost, width / 2),
-                offset_right(kerb_line, kerb_width / 2),
                 shapes,
                 max(float(lane.get("speed", 13.9)) for lane in lanes),
                 sidewalk,
