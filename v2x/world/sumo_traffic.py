@@ -181,7 +181,8 @@ class SumoTraffic:
                     waited[name] = 0.0
                     self._insert(name, self._route(), 0.0, attempts[name])
             sumo.simulationStep()
-        missing = [n for n in self.connected if n not in set(sumo.vehicle.getIDList())]
+        present = set(sumo.vehicle.getIDList())
+        missing = [n for n in self.connected if n not in present]
         raise RuntimeError(
             f"SUMO could not insert {len(missing)} connected vehicles within "
             f"{INSERT_TIMEOUT_S:.0f} s (the network is too full or too small for "
@@ -234,7 +235,8 @@ class SumoTraffic:
     def _snapshot(self) -> None:
         """Every road user's box now: connected vehicles first, then vehicles, then persons."""
         sumo = self.sumo
-        others = [v for v in sumo.vehicle.getIDList() if v not in set(self.connected)]
+        connected = set(self.connected)  # membership only: the order is getIDList's
+        others = [v for v in sumo.vehicle.getIDList() if v not in connected]
         rows = []
         for name in [*self.connected, *others]:
             key = ("vehicle", name)
