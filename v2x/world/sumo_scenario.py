@@ -98,14 +98,20 @@ def resolve(world: str) -> Scenario:
     return _from_config(shipped)
 
 
+def load(world: str) -> tuple[Scenario, RoadNetwork]:
+    """The scenario `--world` names and its road network, checked for what the world needs
+    (sidewalks when its routes have persons walking)."""
+    scenario = resolve(world)
+    return scenario, read_network(scenario.network, routes_have_persons(scenario.routes))
+
+
 def canonical(world: str) -> str:
     """`--world` as the configuration records it: "builtin", "sumo:NAME" for a shipped
     scenario, "sumo:/absolute/path" for a user's own (so that other processes and later
     runs find it); raises ScenarioError for what cannot be used."""
     if world == BUILTIN:
         return world
-    scenario = resolve(world)
-    read_network(scenario.network, routes_have_persons(scenario.routes))
+    scenario, _ = load(world)
     if scenario.config is not None and scenario.config.parent.parent == SHIPPED:
         return f"{PREFIX}{scenario.name}"
     return f"{PREFIX}{(scenario.config or scenario.network).resolve()}"

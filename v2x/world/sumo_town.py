@@ -63,6 +63,13 @@ def _length(line: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
 
 
+def strip(centre: np.ndarray, half_width: float) -> np.ndarray:
+    """The outline [2P x 2] of a strip `half_width` either side of a polyline [P x 2]."""
+    return np.concatenate(
+        [offset_right(centre, half_width), offset_right(centre, -half_width)[::-1]]
+    )
+
+
 class Occupancy:
     """A 1 m grid over the network: which cells roads, junctions and buildings take."""
 
@@ -74,11 +81,7 @@ class Occupancy:
         self.grid = np.zeros((height, width), np.uint8)
         for road in network.roads:
             for centre, lane_width in road.lanes:
-                half = lane_width / 2 + ROAD_MARGIN_M
-                outline = np.concatenate(
-                    [offset_right(centre, half), offset_right(centre, -half)[::-1]]
-                )
-                self.fill(outline)
+                self.fill(strip(centre, lane_width / 2 + ROAD_MARGIN_M))
         for outline in network.junctions:
             self.fill(outline)
 
@@ -212,10 +215,8 @@ class SumoTown:
         out = []
         for road in self.network.roads:
             for k, (centre, width) in enumerate(road.lanes):
-                outline = np.concatenate(
-                    [offset_right(centre, width / 2), offset_right(centre, -width / 2)[::-1]]
-                )
-                out.append(("sidewalk" if road.sidewalk and k == 0 else "road", outline))
+                kind = "sidewalk" if road.sidewalk and k == 0 else "road"
+                out.append((kind, strip(centre, width / 2)))
         out += [("road", outline) for outline in self.network.junctions]
         return out
 

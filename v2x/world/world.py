@@ -23,7 +23,7 @@ from v2x.world.appearance import Encoder, LatentAppearance, ViewedObjects
 from v2x.world.config import WorldConfig
 from v2x.world.odometry import Odometers
 from v2x.world.sensor import Camera, Detections, detect, visible_objects
-from v2x.world.sumo_scenario import is_sumo, read_network, resolve, routes_have_persons
+from v2x.world.sumo_scenario import is_sumo, load
 from v2x.world.sumo_town import SumoTown
 from v2x.world.sumo_traffic import SumoTraffic
 from v2x.world.town import Objects, Town
@@ -63,8 +63,7 @@ class World:
         self.seed = seed
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2,)))
         if is_sumo(self.config.backend):
-            scenario = resolve(self.config.backend)
-            network = read_network(scenario.network, routes_have_persons(scenario.routes))
+            scenario, network = load(self.config.backend)
             self.town = SumoTown(network, self.config, seed)
             first = len(self.town.static)
             self.traffic = SumoTraffic(scenario, self.config, rng, seed, first_id=first)
