@@ -37,6 +37,7 @@ BENCHMARKS = {
     "security": "bench.security",
     "multihost": "bench.multihost",
     "sumo": "bench.sumo_worlds",
+    "team": "bench.team",
 }
 
 

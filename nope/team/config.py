@@ -1,0 +1,48 @@
+"""How the ego reasons over its whole team: every default in one place."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+
+@dataclass(frozen=True)
+class TeamConfig:
+    """The team layer's settings (nope.team); the pairwise tracks keep TrackerConfig's."""
+
+    # Compute budget: teammate-to-teammate pairs the ego decides per frame, on top of its
+    # own pairs with every teammate. At 10 Hz, 24 pairs per frame cost the ego 240 pairs/s
+    # of matching; docs/team.md measures what a frame costs at 8, 16 and 32 vehicles.
+    pairs_per_frame: int = 24
+    # Of that budget, the share kept for exploration: pairs nothing predicts to overlap,
+    # tried in turn, so that every pair of a team of N is tried every
+    # N (N - 1) / 2 / (share * budget) frames (12 s for 16 vehicles at the defaults).
+    exploration_share: float = 0.25
+    # Two teammates are predicted to overlap when their team poses are this close: the
+    # camera's range (the built-in world's detector sees to 80 m).
+    overlap_range_m: float = 80.0
+    # A loop whose composed error exceeds this chi-square (3 degrees of freedom, 99 %) is
+    # inconsistent: one of its relative poses is wrong.
+    cycle_chi2: float = 11.34
+    # Huber's threshold (whitened units) in the team's pose graph: an edge that slips past
+    # the cycle check pulls with a bounded force.
+    robust_threshold: float = 2.8
+    # Fixes a track between two teammates needs before it is confirmed (an edge): the
+    # ego's own tracks need TrackerConfig.confirm_fixes. Chosen on training towns
+    # (docs/team.md).
+    relayed_confirm_fixes: int = 5
+    # A pose reached through others is given only while it is this certain (the same
+    # limits as a track's: nope.tracking.TrackerConfig).
+    max_position_sigma_m: float = 3.0
+    max_yaw_sigma_deg: float = 15.0
+
+    def validate(self) -> None:
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if field.name == "pairs_per_frame":
+                if value < 0:
+                    raise ValueError(f"team.pairs_per_frame must be >= 0, got {value}")
+            elif field.name == "exploration_share":
+                if not 0 <= value <= 1:
+                    raise ValueError(f"team.exploration_share must be in [0, 1], got {value}")
+            elif not value > 0:
+                raise ValueError(f"team.{field.name} must be > 0, got {value}")

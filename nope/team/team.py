@@ -1,0 +1,196 @@
+"""The ego over its whole team: pairwise tracks between every member, one pose graph.
+
+The ego tracks each teammate in its own frame (nope.tracking, through TrackedEgo). It also
+receives every teammate's graph, so it can match teammate a's graph with teammate b's and
+track b in a's frame the same way: a TrackedEgo anchored at a, driven by the odometry in
+a's packets as its "ego" odometry. Every frame, each confident track is an edge (b's pose in
+a's frame, with its covariance: nope.team.edges); the cycle check (nope.team.cycles)
+removes edges that disagree around loops, and the pose graph (nope.team.pose_graph) gives
+every teammate the edges connect to the ego a pose in the ego frame, fused over every path.
+
+A frame of the ego at step s, in order:
+
+1. `ego_odometry` (the ego's own), and `teammate_odometry` for every teammate's packet of s;
+2. `decide_direct` on the ego's pair with each teammate whose packet came;
+3. `pairs(s, present)`: the teammate pairs to decide, under the compute budget
+   (nope.team.schedule), then `decide_pair` on each with NOPE's prediction on the pair;
+4. `frame(s)`: the team's poses. A live track between teammates whose pair was not decided
+   coasts on their packets' odometry, and tracks end by their own rules.
+
+Approximations, beyond the tracker's (nope.tracking): the edges of one frame are taken as
+independent, although tracks that share a member share its odometry noise; and the pose
+graph is solved afresh every frame from the tracks, which carry the memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from nope.graph import ObservationGraph
+from nope.odometry import Odometry
+from nope.team.config import TeamConfig
+from nope.team.cycles import check_cycles
+from nope.team.edges import DIRECT, RELAYED, Edge
+from nope.team.pose_graph import TeamPose, solve
+from nope.team.schedule import Pair, PairSchedule
+from nope.tracking import TrackerConfig
+from nope.tracking.decisions import FrameDecision, TrackedDecisions, TrackedEgo
+from nope.tracking.track import TrackEstimate
+
+
+@dataclass(frozen=True)
+class TeamFrame:
+    """What the ego knows of its team at one frame."""
+
+    step: int
+    poses: dict[int, TeamPose]  # every teammate with a pose (the ego is not in it)
+    edges: list[Edge]  # the confident tracks' edges the cycle check kept
+    removed: list[Edge]  # ... and those it removed
+    loops: int  # loops checked
+    inconsistent: int  # of them, inconsistent before any removal
+    dropped: list[TrackEstimate] = field(default_factory=list)  # tracks that ended
+
+
+class TeamEgo:
+    """The ego's decisions over its team: the rules above."""
+
+    def __init__(
+        self,
+        ego: int,
+        conf: TeamConfig | None = None,
+        tracker_conf: TrackerConfig | None = None,
+        decisions: TrackedDecisions | None = None,
+        noise_conf: dict | None = None,
+    ) -> None:
+        self.ego = ego
+        self.conf = conf or TeamConfig()
+        self.conf.validate()
+        tracker_conf = tracker_conf or TrackerConfig()
+        relayed = replace(tracker_conf, confirm_fixes=self.conf.relayed_confirm_fixes)
+        self._track_args = (relayed, decisions, noise_conf)
+        self.direct = TrackedEgo(tracker_conf, decisions, noise_conf)
+        self._anchored: dict[int, TrackedEgo] = {}
+        self._odometry: dict[int, Odometry] = {}  # each teammate's newest packet odometry
+        self._positions: dict[int, np.ndarray] = {}  # the last frame's team positions
+        self.schedule = PairSchedule(self.conf)
+
+    @property
+    def members(self) -> list[int]:
+        """Teammates the ego has heard from (and not seen leave)."""
+        return sorted(self._anchored)
+
+    def ego_odometry(self, odometry: Odometry) -> None:
+        self.direct.ego_odometry(odometry)
+
+    def teammate_odometry(self, member: int, odometry: Odometry) -> None:
+        """A packet of `member` with its odometry: the odometry of its own tracks."""
+        if member == self.ego:
+            raise ValueError("the ego's odometry goes to ego_odometry")
+        anchored = self._anchored.get(member)
+        if anchored is None:
+            anchored = self._anchored[member] = TrackedEgo(*self._track_args)
+        newest = anchored.tracker.ego.newest_step
+        if newest is None or odometry.step > newest:  # a late packet cannot join the chain
+            anchored.ego_odometry(odometry)
+        before = self._odometry.get(member)
+        if before is None or odometry.step > before.step:
+            self._odometry[member] = odometry
+
+    def decide_direct(
+        self,
+        member: int,
+        step: int,
+        ego_graph: ObservationGraph,
+        mate_graph: ObservationGraph,
+        prediction,
+        mate_odometry: Odometry | None,
+    ) -> FrameDecision:
+        """The ego's own pair with `member` (TrackedEgo.decide)."""
+        return self.direct.decide(member, step, ego_graph, mate_graph, prediction, mate_odometry)
+
+    def pairs(self, step: int, present: list[int]) -> list[Pair]:
+        """The teammate pairs to decide at `step`, of the teammates with a packet of it."""
+        ready = [m for m in present if m in self._anchored and self._has_odometry(m, step)]
+        tracked = [
+            (a, b) for a, anchored in self._anchored.items() for b in anchored.tracker.teammates
+        ]
+        return self.schedule.choose(step, ready, tracked, self._positions)
+
+    def decide_pair(
+        self,
+        pair: Pair,
+        step: int,
+        graph_a: ObservationGraph,
+        graph_b: ObservationGraph,
+        prediction,
+        odometry_b: Odometry | None,
+    ) -> FrameDecision | None:
+        """Teammates a < b: b tracked in a's frame with NOPE's prediction on (a's graph,
+        b's graph). None when a's odometry of `step` is missing."""
+        a, b = pair
+        if not self._has_odometry(a, step):
+            return None
+        return self._anchored[a].decide(b, step, graph_a, graph_b, prediction, odometry_b)
+
+    def _has_odometry(self, member: int, step: int) -> bool:
+        anchored = self._anchored.get(member)
+        return anchored is not None and anchored.tracker.ego.has(step)
+
+    def leave(self, member: int) -> None:
+        """A teammate left: its tracks end, and nothing of it stays in the graph."""
+        self.direct.leave(member)
+        for anchored in self._anchored.values():
+            anchored.leave(member)
+        self._anchored.pop(member, None)
+        self._odometry.pop(member, None)
+        self._positions.pop(member, None)
+        self.schedule.forget(member)
+
+    def frame(self, step: int, decided: set[Pair] | frozenset = frozenset()) -> TeamFrame:
+        """The team at `step` (which must have the ego's odometry); `decided` names the
+        teammate pairs decided for this step, the others' live tracks coast."""
+        dropped: list[TrackEstimate] = []
+        edges = []
+        for estimate in self.direct.tracker.frame(step):
+            if estimate.confident:
+                edges.append(self._edge(self.ego, estimate, DIRECT))
+            elif estimate.drop_reason is not None:
+                dropped.append(estimate)
+        for a, anchored in sorted(self._anchored.items()):
+            if not anchored.tracker.ego.has(step):
+                continue
+            for b in anchored.tracker.teammates:
+                packet = self._odometry.get(b)
+                if (a, b) not in decided and packet is not None and packet.step == step:
+                    anchored.tracker.receive(b, step, odometry=packet, fix=None)
+            for estimate in anchored.tracker.frame(step):
+                if estimate.confident:
+                    edges.append(self._edge(a, estimate, RELAYED))
+                elif estimate.drop_reason is not None:
+                    dropped.append(estimate)
+        check = check_cycles(edges, [self.ego], self.conf.cycle_chi2)
+        solved = solve(self.ego, check.kept, self.conf.robust_threshold)
+        poses = {m: p for m, p in solved.items() if m != self.ego and self._certain(p)}
+        self._positions = {m: p.pose[:2] for m, p in poses.items()}
+        return TeamFrame(
+            step, poses, check.kept, check.removed, check.loops, check.inconsistent, dropped
+        )
+
+    def _certain(self, pose: TeamPose) -> bool:
+        return (
+            pose.position_sigma_m <= self.conf.max_position_sigma_m
+            and pose.yaw_sigma_deg <= self.conf.max_yaw_sigma_deg
+        )
+
+    @staticmethod
+    def _edge(a: int, estimate: TrackEstimate, source: str) -> Edge:
+        return Edge(
+            a,
+            int(estimate.teammate),
+            np.asarray(estimate.pose, np.float64),
+            np.asarray(estimate.covariance, np.float64),
+            source,
+            int(estimate.accepted_fixes),
+        )
