@@ -118,35 +118,50 @@ def plot(result: dict[str, Any], path: Path) -> None:
     plt = pyplot()
     sizes = sorted(result["sizes"], key=int)
     fig, axes = plt.subplots(2, 2, figsize=(12, 9))
-    (avail, false, per, cost) = axes.ravel()
+    avail, false, per, cost = axes.ravel()
     width = 0.38
     x = np.arange(len(sizes))
-    for k, method in enumerate(METHODS):
-        for ax, key in ((avail, "pose_availability"), (false, "false_pose_rate")):
+    labels = [f"{s} vehicles" for s in sizes]
+    panels = (
+        (avail, "pose_availability", "pose availability (within 2 m, 5 deg)", 0.90, 1.15),
+        (false, "false_pose_rate", "false-pose rate (poses more than 5 m off)", 0.005, None),
+    )
+    for ax, key, title, bar, top in panels:
+        for k, method in enumerate(METHODS):
             values = [result["sizes"][s][method][key] or 0.0 for s in sizes]
-            ax.bar(x + (k - 0.5) * width, values, width, color=COLOURS[method], label=method)
-            for xi, v in zip(x, values):
-                ax.text(xi + (k - 0.5) * width, v, f"{v:.3f}", ha="center", va="bottom", fontsize=8)
-    for ax, title, bar in (
-        (avail, "pose availability (within 2 m, 5 deg)", 0.90),
-        (false, "false-pose rate (more than 5 m off)", 0.005),
-    ):
-        ax.set_xticks(x, [f"{s} vehicles" for s in sizes])
+            xs = x + (k - 0.5) * width
+            ax.bar(xs, values, width, color=COLOURS[method], label=method)
+            for xi, v in zip(xs, values):
+                ax.annotate(
+                    f"{v:.3f}",
+                    (xi, v),
+                    ha="center",
+                    va="bottom",
+                    fontsize=9,
+                    xytext=(0, 2),
+                    textcoords="offset points",
+                )
         ax.axhline(bar, color="black", linestyle=":", label=f"target {bar:g}")
+        ax.set_xticks(x, labels)
         ax.set_title(title)
-        ax.legend(loc="upper left")
-    avail.set_ylim(0, 1.05)
+        ax.set_ylim(0, top if top else max(ax.get_ylim()[1] * 1.15, bar * 3))
+        ax.legend(loc="upper right", ncol=3, fontsize=9)
     for k, method in enumerate(METHODS):
         for i, s in enumerate(sizes):
             values = sorted(result["sizes"][s][method]["per_teammate"].values())
-            xs = (
-                i + (k - 0.5) * width + np.linspace(-0.12, 0.12, max(len(values), 1))[: len(values)]
+            spread = np.linspace(-0.12, 0.12, max(len(values), 1))[: len(values)]
+            per.scatter(
+                i + (k - 0.5) * width + spread,
+                values,
+                color=COLOURS[method],
+                s=16,
+                label=method if i == 0 else None,
             )
-            per.scatter(xs, values, color=COLOURS[method], s=14, label=method if i == 0 else None)
-    per.set_xticks(x, [f"{s} vehicles" for s in sizes])
-    per.set_ylim(-0.05, 1.05)
-    per.set_title("availability per teammate (teammates ever joined to the ego)")
-    per.legend(loc="lower left")
+    per.set_xticks(x, labels)
+    per.set_ylim(-0.05, 1.2)
+    per.set_ylabel("share of its joined frames with a good pose")
+    per.set_title("availability per teammate (one dot each)")
+    per.legend(loc="upper right", ncol=2, fontsize=9)
     compute_sizes = sorted(result["compute"], key=int)
     bottom = np.zeros(len(compute_sizes))
     cx = np.arange(len(compute_sizes))
@@ -158,10 +173,14 @@ def plot(result: dict[str, Any], path: Path) -> None:
         bottom += values
     cost.axhline(FRAME_MS, color="black", linestyle=":", label="frame period (100 ms)")
     cost.set_xticks(cx, [f"N = {s}" for s in compute_sizes])
-    cost.set_ylabel("ms per frame (mean)")
-    cost.set_title("the ego's compute per frame")
-    cost.legend(loc="upper left")
-    fig.suptitle("pairwise (the ego's own tracks) against team (one pose graph over all)")
+    cost.set_ylim(0, max(bottom.max(), FRAME_MS) * 1.3)
+    cost.set_ylabel("ms per frame (mean, one thread)")
+    cost.set_title("the ego's compute per frame, offline")
+    cost.legend(loc="upper left", ncol=2, fontsize=9)
+    fig.suptitle(
+        "pairwise (the ego's own tracks) against team (one pose graph over the team)"
+        " on the same held-out scenes"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -231,6 +231,19 @@ def build_parser() -> argparse.ArgumentParser:
         "the shipped one); 1 runs about twice as fast",
     )
     p.add_argument(
+        "--team",
+        action="store_true",
+        help="the ego also matches teammates with one another and keeps one pose graph of "
+        "the team (docs/team.md)",
+    )
+    p.add_argument(
+        "--team-pairs",
+        type=count,
+        metavar="N",
+        help="with --team: teammate pairs decided per frame (default: pairs_per_frame of "
+        "nope.team.TeamConfig; docs/team.md)",
+    )
+    p.add_argument(
         "--connect",
         action="append",
         metavar="ENDPOINT",

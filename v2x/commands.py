@@ -451,6 +451,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         checkpoint=args.checkpoint,
         alternatives=args.alternatives,
+        team=args.team,
+        team_pairs=args.team_pairs,
         connect=args.connect or [],
         run=args.run_id,
         epoch=args.epoch,

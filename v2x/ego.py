@@ -34,7 +34,9 @@ are still fresh when it is starved of CPU.
 The ego remembers (v2x.ego_tracking): one nope.tracking TrackedEgo over all its teammates
 takes its own odometry at every step it observes, the tracked decision on every scored
 pair (with the packet's odometry and the worker's prediction), and the leaving of a
-teammate; every step it logs a "track" event per tracked teammate.
+teammate; every step it logs a "track" event per tracked teammate. With the team layer
+(`EgoConfig.team`, v2x.ego_team) it also matches teammates with one another, in the room
+its own pairs leave in each batch, and logs a "team" event per step.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from codec import DecodeError, Packet, decode
@@ -55,6 +58,8 @@ from codec.principals import ego_name
 from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
+from nope.team import TeamConfig
+from v2x.ego_team import EgoTeam, TeamJob, joined_members
 from v2x.ego_tracking import EgoTracking
 from v2x.ego_truth import Truth, ground_truth, score, snapshot
 from v2x.inference_worker import BatchResult, InferenceWorker, PairResult, WorkerError
@@ -96,6 +101,9 @@ class EgoConfig:
     max_batch: int = 16
     batch_s: float = 0.2  # aim of a batch's inference time
     threads: int = 1  # torch threads of the worker; the cores are shared with the vehicles
+    # The team layer (v2x.ego_team): TeamConfig overrides, e.g. {"pairs_per_frame": 24};
+    # None runs without it.
+    team: dict[str, Any] | None = None
     # Niceness of the inference worker: the vehicles and the channel must keep real time,
     # while inference is the elastic load (it skips the pairs it has no time for), so on a
     # busy machine the worker yields the cores to them.
@@ -121,11 +129,13 @@ class Waiting:
 
 @dataclass
 class Batch:
-    """Pairs out at the inference worker, with their ground truth and the ego's graphs."""
+    """Pairs out at the inference worker, with their ground truth and the ego's graphs,
+    then the team layer's teammate pairs (after them in the worker's batch)."""
 
     pairs: list[Waiting]
     truths: list[Truth]
     egos: list[ObservationGraph]
+    team: list[TeamJob] = field(default_factory=list)
 
 
 @dataclass
@@ -179,6 +189,10 @@ class Ego:
         self.inbox: queue.SimpleQueue[Arrival] = queue.SimpleQueue()
         self.membership: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
         self.tracking = EgoTracking(log.event, config.vehicle)
+        self.team: EgoTeam | None = None
+        if config.team is not None:
+            conf = TeamConfig(**config.team)
+            self.team = EgoTeam(log.event, config.vehicle, conf, config.history_steps)
         # A secured run trusts only packets signed by the run's vehicles.
         self.verifier = verifier_for(config.keys) if config.keys is not None else None
         self.history: OrderedDict[int, tuple[Observation, World]] = OrderedDict()
@@ -223,7 +237,7 @@ class Ego:
                 continue
             self.drain()
             self.collect()
-            if self.out is None and self.waiting:
+            if self.out is None and (self.waiting or (self.team and self.team.waiting)):
                 self.submit()
             wake = due if due < self.config.duration_s else self.config.end_s
             # While a batch is out, look for its answer every 5 ms.
@@ -259,6 +273,8 @@ class Ego:
                 self.log.event("world_digest", step=s, digest=self.world.digest())
             self.history[s] = (own, snapshot(self.world))
             self.track_frame(s)
+            if self.team is not None:
+                self.team.tick(s, self.tracking.tracker, self.team_truth)
         while len(self.history) > self.config.history_steps:
             self.history.popitem(last=False)
         return current
@@ -276,6 +292,22 @@ class Ego:
         self.stats.tracker_s = self.tracking.total_s
         self.stats.tracking_errors = self.tracking.errors
 
+    def team_truth(self, step: int, packets: dict[int, Packet]):
+        """The team layer's truth at `step`: every known teammate's true pose in the ego
+        frame, and the members a path of truly overlapping views joins to the ego (over
+        the nodes that arrived)."""
+        assert self.team is not None
+        own, past = self.history[step]
+        here = past.vehicle_pose(self.config.vehicle)
+        members = sorted(set(packets) | set(self.team.team.members))
+        poses = {m: relative_pose(here, past.vehicle_pose(m)) for m in members}
+        ids = {self.config.vehicle: np.asarray(own.object_ids)}
+        for mate, packet in packets.items():
+            found = past.detect(mate)
+            if len(found.ids) == packet.original_num_nodes:
+                ids[mate] = np.asarray(found.ids)[packet.node_index]
+        return poses, joined_members(self.config.vehicle, ids)
+
     def wait_for_arrival(self, timeout: float) -> None:
         try:
             self.handle(self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait())
@@ -290,6 +322,8 @@ class Ego:
                 break
             if kind == "leave":
                 self.tracking.leave(mate)
+                if self.team is not None:
+                    self.team.leave(mate)
             else:
                 self.tracking.join(mate)
         while True:
@@ -368,6 +402,8 @@ class Ego:
         if older is not None:
             self.skip("superseded", mate, older.step)
         self.waiting[mate] = Waiting(t, mate, step, packet)
+        if self.team is not None:
+            self.team.packet(mate, step, packet)
 
     def skip(self, reason: str, mate: int, step: int) -> None:
         self.stats.skipped[reason] = self.stats.skipped.get(reason, 0) + 1
@@ -401,13 +437,18 @@ class Ego:
                 batch.pairs.append(w)
                 batch.truths.append(truth)
                 batch.egos.append(own.graph)
-        if not batch.pairs:
+        if self.team is not None and self.worker_alive:
+            # The team's pairs ride along in the room the ego's own have left.
+            batch.team = self.team.take(take - len(batch.pairs))
+        if not batch.pairs and not batch.team:
             return
+        egos = batch.egos + [job.graph_a for job in batch.team]
+        mates = [w.packet.graph for w in batch.pairs] + [job.graph_b for job in batch.team]
         try:
-            self.worker.submit(batch.egos, [w.packet.graph for w in batch.pairs])
+            self.worker.submit(egos, mates)
             self.out = batch
         except WorkerError as error:
-            self._worker_failed(error, batch.pairs)
+            self._worker_failed(error, batch.pairs, batch.team)
 
     def collect(self) -> None:
         """Score the batch at the worker if its answer is back."""
@@ -416,7 +457,7 @@ class Ego:
         try:
             result = self.worker.result()
         except WorkerError as error:
-            self._worker_failed(error, self.out.pairs)
+            self._worker_failed(error, self.out.pairs, self.out.team)
             self.out = None
             return
         if result is None:
@@ -426,17 +467,26 @@ class Ego:
             self.log.event("inference_error", ego=self.config.vehicle, error=result.error)
             for w in batch.pairs:
                 self.skip("inference_error", w.mate, w.step)
+            if self.team is not None:
+                self.team.lost(batch.team)
             return
         # Exponential average: follows the worker's share of the CPU within a few batches.
-        self.pair_cost_s = 0.7 * self.pair_cost_s + 0.3 * result.seconds / len(batch.pairs)
+        self.pair_cost_s = 0.7 * self.pair_cost_s + 0.3 * result.seconds / len(result.pairs)
         for w, truth, own, prediction in zip(batch.pairs, batch.truths, batch.egos, result.pairs):
             self.record(w, truth, own, prediction, result)
+        if self.team is not None:
+            for job, prediction in zip(batch.team, result.pairs[len(batch.pairs) :]):
+                self.team.result(job, prediction)
 
-    def _worker_failed(self, error: Exception, pairs: list[Waiting]) -> None:
+    def _worker_failed(
+        self, error: Exception, pairs: list[Waiting], team: list[TeamJob] | None = None
+    ) -> None:
         self.worker_alive = False
         self.log.event("inference_error", ego=self.config.vehicle, error=str(error))
         for w in pairs:
             self.skip("inference_error", w.mate, w.step)
+        if self.team is not None:
+            self.team.lost(team or [])
 
     def record(
         self,
@@ -467,6 +517,8 @@ class Ego:
         )
         self.stats.tracker_s = self.tracking.total_s
         self.stats.tracking_errors = self.tracking.errors
+        if self.team is not None and self.tracking.last_decision is not None:
+            self.team.vet_direct(w.mate, ego_graph, w.packet.graph, self.tracking.last_decision)
         self.log.event(
             "pair",
             ego=self.config.vehicle,
@@ -546,6 +598,7 @@ def run_ego(config: EgoConfig, control: Control) -> None:
             cpu_s=cpu,
             worker_cpu_s=worker.cpu_s,
             **ego.stats.as_dict(),
+            **({} if ego.team is None else {"team": ego.team.stats.as_dict()}),
         )
         session.close()
         log.close()

@@ -119,6 +119,7 @@ class EgoTracking:
         self.tracked.tracker = self.tracker
         self.decided: dict[int, Decided] = {}
         self.left: set[int] = set()  # teammates whose token went away (until they rejoin)
+        self.last_decision: FrameDecision | None = None  # of the latest decide()
         self.busy_s = 0.0  # the tracker's wall time since the previous frame
         self.busy_cpu_s = 0.0  # ... and its CPU time (of the ego's loop thread)
         self.total_s = 0.0
@@ -173,6 +174,7 @@ class EgoTracking:
     ) -> dict[str, Any]:
         """The tracked decision on one scored pair, as the fields of its "pair" event."""
         started = time.perf_counter(), time.thread_time()
+        self.last_decision = None
         if mate_odometry is not None and mate_odometry.step != step:
             mate_odometry = None  # not the capture step's: unusable
         fields: dict[str, Any] = {
@@ -204,6 +206,7 @@ class EgoTracking:
             fields["track_outcome"] = "error"
             self._spent(started)
             return fields
+        self.last_decision = decision
         pe, re = pose_errors(decision.pose, truth_pose)
         fields.update(
             tracked_overlap=bool(decision.overlap),

@@ -3,9 +3,9 @@
 Every step of a scene (v2x.team_scenes) goes as it would in the ego: the ego's own odometry
 and every teammate's packet odometry, NOPE on the ego's pair with each teammate and on the
 teammate pairs the schedule chooses (one batch per frame), then nope.team.TeamEgo. The
-pairwise method is the ego's own tracks alone (its direct TrackedEgo, as in
-`v2x evaluate --sequences`), the team method the pose graph over all of them; both come
-from the same run, so they see the same packets and predictions.
+pairwise method is the ego's own tracks alone (a TrackedEgo, as in
+`v2x evaluate --sequences`), the team method the pose graph over those and the teammates'
+tracks; both come from the same run, so they see the same packets and predictions.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ import numpy as np
 from nope.odometry import pose_from_se2, se2_from_pose
 from nope.pose import relative_pose
 from nope.sequence_metrics import FALSE_TRACK_M, pose_errors
-from nope.team import TeamConfig, TeamEgo
+from nope.team import TeamConfig, TeamEgo, direct_edges
 from nope.team.metrics import MemberFrame
 from nope.tracking import TrackerConfig
-from nope.tracking.decisions import TrackedDecisions
+from nope.tracking.decisions import TrackedDecisions, TrackedEgo
 from v2x.team_scenes import EGO, TeamScene
 
 
@@ -85,12 +85,13 @@ def run_scene(
 ) -> SceneRun:
     """Both methods over one scene."""
     ego = TeamEgo(EGO, conf, tracker_conf, decisions)
+    own = TrackedEgo(tracker_conf, decisions)  # the ego's own tracks: the pairwise method
     run = SceneRun()
     mates = list(range(1, scene.vehicles))
     for now in scene.steps:
         step, views = now.step, now.members
         began = time.perf_counter()
-        ego.ego_odometry(views[EGO].odometry)
+        own.ego_odometry(views[EGO].odometry)
         for m in mates:
             ego.teammate_odometry(m, views[m].odometry)
         chosen = ego.pairs(step, mates)
@@ -101,16 +102,18 @@ def run_scene(
         predicted = time.perf_counter()
         pairwise_pose = {}
         for m, prediction in zip(mates, predictions):
-            decision = ego.decide_direct(
+            decision = own.decide(
                 m, step, views[EGO].graph, views[m].graph, prediction, views[m].odometry
             )
             pairwise_pose[m] = decision.pose
+            ego.vet_direct(m, views[EGO].graph, views[m].graph, decision)
+        own.tracker.frame(step)
         direct_done = time.perf_counter()
         for (a, b), prediction in zip(chosen, predictions[len(mates) :]):
             ego.decide_pair(
                 (a, b), step, views[a].graph, views[b].graph, prediction, views[b].odometry
             )
-        frame = ego.frame(step, set(chosen))
+        frame = ego.frame(step, direct_edges(EGO, own.tracker, step), set(chosen))
         done = time.perf_counter()
         run.network_s.append(predicted - planned)
         run.pairwise_s.append(direct_done - predicted)

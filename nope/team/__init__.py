@@ -14,7 +14,7 @@ from nope.team.cycles import CycleCheck, check_cycles
 from nope.team.edges import DIRECT, RELAYED, Edge
 from nope.team.pose_graph import TeamPose, solve
 from nope.team.schedule import PairSchedule
-from nope.team.team import TeamEgo, TeamFrame
+from nope.team.team import TeamEgo, TeamFrame, direct_edges
 
 __all__ = [
     "DIRECT",
@@ -27,5 +27,6 @@ __all__ = [
     "TeamFrame",
     "TeamPose",
     "check_cycles",
+    "direct_edges",
     "solve",
 ]

@@ -26,10 +26,20 @@ class TeamConfig:
     # Huber's threshold (whitened units) in the team's pose graph: an edge that slips past
     # the cycle check pulls with a bounded force.
     robust_threshold: float = 2.8
-    # Fixes a track between two teammates needs before it is confirmed (an edge): the
-    # ego's own tracks need TrackerConfig.confirm_fixes. Chosen on training towns
-    # (docs/team.md).
-    relayed_confirm_fixes: int = 5
+    # Two rules keep look-alike alignments out of the graph; both were chosen on towns of
+    # seeds apart from the bench's (6001-6009 at 8 vehicles, 6011-6013 at 16), as
+    # docs/team.md tells. Fixes a confident track needs behind it to be an edge, unless a
+    # loop vouches for it: there, tracks more than 5 m off had 5 to 7 fixes (10th to 90th
+    # percentile), right ones 8 to 136.
+    min_edge_fixes: int = 10
+    # Negative evidence (nope.team.contradiction): a confident track whose pose puts at
+    # least this many of one view's objects in the other's field of view, decided this
+    # many times in a row without a fix it accepts, is contradicted and no longer an edge.
+    # Availability / false-pose rate at 8 and 16 vehicles: 10 fixes and no such rule
+    # 0.853 / 0.015 and 0.709 / 0; with it after 10 decisions 0.782 / 0 and 0.677 / 0.008;
+    # after 20, 0.818 / 0.0003 and 0.699 / 0. (5 fixes and 10 decisions: 0.815 / 0.088.)
+    contradiction_min_covisible: int = 3
+    contradiction_frames: int = 20
     # A pose reached through others is given only while it is this certain (the same
     # limits as a track's: nope.tracking.TrackerConfig).
     max_position_sigma_m: float = 3.0
@@ -38,9 +48,9 @@ class TeamConfig:
     def validate(self) -> None:
         for field in fields(self):
             value = getattr(self, field.name)
-            if field.name == "pairs_per_frame":
+            if field.name in ("pairs_per_frame", "min_edge_fixes", "contradiction_min_covisible"):
                 if value < 0:
-                    raise ValueError(f"team.pairs_per_frame must be >= 0, got {value}")
+                    raise ValueError(f"team.{field.name} must be >= 0, got {value}")
             elif field.name == "exploration_share":
                 if not 0 <= value <= 1:
                     raise ValueError(f"team.exploration_share must be in [0, 1], got {value}")

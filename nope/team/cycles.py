@@ -119,6 +119,7 @@ class CycleCheck:
     removed: list[Edge]
     loops: int  # loops checked before the first removal
     inconsistent: int  # of them, inconsistent
+    on_loop: list[bool]  # per kept edge: it lies on a loop, all of which agree
 
 
 def check_cycles(edges: list[Edge], roots: list[int], chi2_bound: float) -> CycleCheck:
@@ -140,7 +141,9 @@ def check_cycles(edges: list[Edge], roots: list[int], chi2_bound: float) -> Cycl
         if loops is None:
             loops, inconsistent = len(cycles), bad
         if not suspects:
-            return CycleCheck(kept, removed, loops, inconsistent)
+            looped = {index for _, walk in cycles for index in walk}
+            on_loop = [index in looped for index in range(len(kept))]
+            return CycleCheck(kept, removed, loops, inconsistent, on_loop)
         worst = max(
             suspects,
             key=lambda i: (against[i], kept[i].source != DIRECT, -kept[i].support, -i),

@@ -3,9 +3,12 @@
 The same metrics judge the pairwise method (the ego's own tracks only) and the team
 method, on the same frames:
 
-- pose_availability: over the teammates a path of overlapping views ever joins to the ego,
-  the share of frames from the first such frame on with a pose within 2 m and 5 deg of the
-  truth (per_teammate: the same for each);
+- pose_availability: over the frames where a path of overlapping views joins a teammate to
+  the ego, the share with a pose within 2 m and 5 deg of the truth (per_teammate: the same
+  for each teammate);
+- pose_availability_from_first: the same over every frame from a teammate's first such
+  frame on, joined or not (the emulator's tracking figure, for teammates that may drive
+  out of everyone's sight);
 - pe_median_m, re_median_deg: over every frame with a pose;
 - false_pose_rate: share of the poses given that are more than 5 m off;
 - poses_direct, poses_through, poses_none: of the frames counted by pose_availability, the
@@ -25,6 +28,7 @@ from nope.sequence_metrics import FALSE_TRACK_M, GOOD_POSE_DEG, GOOD_POSE_M
 
 KEYS = (
     "pose_availability",
+    "pose_availability_from_first",
     "false_pose_rate",
     "pe_median_m",
     "re_median_deg",
@@ -62,19 +66,21 @@ def team_metrics(frames: Sequence[MemberFrame]) -> dict:
     by_member: dict[tuple[int, int], list[MemberFrame]] = defaultdict(list)
     for frame in frames:
         by_member[(frame.scene, frame.member)].append(frame)
-    counted, per_teammate = [], {}
+    counted, from_first, per_teammate = [], [], {}
     for (scene, member), own in sorted(by_member.items()):
         own.sort(key=lambda f: f.step)
         first = next((k for k, f in enumerate(own) if f.reachable), None)
         if first is None:
             continue
-        after = own[first:]
-        counted.extend(after)
-        per_teammate[f"{scene}/{member}"] = sum(f.good for f in after) / len(after)
+        joined = [f for f in own if f.reachable]
+        counted.extend(joined)
+        from_first.extend(own[first:])
+        per_teammate[f"{scene}/{member}"] = sum(f.good for f in joined) / len(joined)
     posed = [f for f in frames if f.pe_m is not None]
     with_pose = [f for f in counted if f.pe_m is not None]
     return {
         "pose_availability": _share(sum(f.good for f in counted), len(counted)),
+        "pose_availability_from_first": _share(sum(f.good for f in from_first), len(from_first)),
         "false_pose_rate": _share(sum(f.pe_m > FALSE_TRACK_M for f in posed), len(posed)),
         "pe_median_m": float(np.median([f.pe_m for f in posed])) if posed else None,
         "re_median_deg": float(np.median([f.re_deg for f in posed])) if posed else None,

@@ -47,11 +47,14 @@ class PairSchedule:
         present: Iterable[int],
         tracked: Iterable[Pair],
         positions: dict[int, np.ndarray],
+        budget: int | None = None,
     ) -> list[Pair]:
         """The pairs to decide at `step`: of the teammates `present` (a packet of this
         step), with live tracks on `tracked`, and `positions` [2] in the ego frame of the
-        teammates with a team pose."""
-        budget = self.conf.pairs_per_frame
+        teammates with a team pose. `budget` (at most the conf's) may lower this frame's."""
+        budget = (
+            self.conf.pairs_per_frame if budget is None else min(budget, self.conf.pairs_per_frame)
+        )
         candidates = all_pairs(present)
         if budget == 0 or not candidates:
             return []

@@ -10,12 +10,15 @@ every teammate the edges connect to the ego a pose in the ego frame, fused over 
 
 A frame of the ego at step s, in order:
 
-1. `ego_odometry` (the ego's own), and `teammate_odometry` for every teammate's packet of s;
-2. `decide_direct` on the ego's pair with each teammate whose packet came;
+1. `teammate_odometry` for every teammate's packet of s;
+2. the ego's own tracker decides its pair with each teammate (TrackedEgo, as without a
+   team), `vet_direct` weighs each decision as evidence on the ego's track
+   (nope.team.contradiction), and `direct_edges` reads its confident tracks at s;
 3. `pairs(s, present)`: the teammate pairs to decide, under the compute budget
    (nope.team.schedule), then `decide_pair` on each with NOPE's prediction on the pair;
-4. `frame(s)`: the team's poses. A live track between teammates whose pair was not decided
-   coasts on their packets' odometry, and tracks end by their own rules.
+4. `frame(s, direct, decided)`: the team's poses. A live track between teammates whose
+   pair was not decided coasts on their packets' odometry, and tracks end by their own
+   rules.
 
 Approximations, beyond the tracker's (nope.tracking): the edges of one frame are taken as
 independent, although tracks that share a member share its odometry noise; and the pose
@@ -24,19 +27,27 @@ graph is solved afresh every frame from the tracks, which carry the memory.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from nope import geomatch
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry
 from nope.team.config import TeamConfig
+from nope.team.contradiction import covisible
 from nope.team.cycles import check_cycles
 from nope.team.edges import DIRECT, RELAYED, Edge
 from nope.team.pose_graph import TeamPose, solve
 from nope.team.schedule import Pair, PairSchedule
-from nope.tracking import TrackerConfig
-from nope.tracking.decisions import FrameDecision, TrackedDecisions, TrackedEgo
+from nope.tracking import Tracker, TrackerConfig
+from nope.tracking.decisions import (
+    ACCEPTED,
+    CONFIDENT,
+    FrameDecision,
+    TrackedDecisions,
+    TrackedEgo,
+)
 from nope.tracking.track import TrackEstimate
 
 
@@ -67,13 +78,16 @@ class TeamEgo:
         self.ego = ego
         self.conf = conf or TeamConfig()
         self.conf.validate()
-        tracker_conf = tracker_conf or TrackerConfig()
-        relayed = replace(tracker_conf, confirm_fixes=self.conf.relayed_confirm_fixes)
-        self._track_args = (relayed, decisions, noise_conf)
-        self.direct = TrackedEgo(tracker_conf, decisions, noise_conf)
+        self._track_args = (tracker_conf, decisions, noise_conf)
         self._anchored: dict[int, TrackedEgo] = {}
         self._odometry: dict[int, Odometry] = {}  # each teammate's newest packet odometry
         self._positions: dict[int, np.ndarray] = {}  # the last frame's team positions
+        # (a, b) -> decisions in a row that contradict the track of b in a's frame
+        self._strikes: dict[Pair, int] = {}
+        self._view = (
+            geomatch.default_conf["view_half_angle_deg"],
+            geomatch.default_conf["view_range_m"],
+        )
         self.schedule = PairSchedule(self.conf)
 
     @property
@@ -81,13 +95,10 @@ class TeamEgo:
         """Teammates the ego has heard from (and not seen leave)."""
         return sorted(self._anchored)
 
-    def ego_odometry(self, odometry: Odometry) -> None:
-        self.direct.ego_odometry(odometry)
-
     def teammate_odometry(self, member: int, odometry: Odometry) -> None:
         """A packet of `member` with its odometry: the odometry of its own tracks."""
         if member == self.ego:
-            raise ValueError("the ego's odometry goes to ego_odometry")
+            raise ValueError("the ego's own odometry goes to its own tracker")
         anchored = self._anchored.get(member)
         if anchored is None:
             anchored = self._anchored[member] = TrackedEgo(*self._track_args)
@@ -98,25 +109,14 @@ class TeamEgo:
         if before is None or odometry.step > before.step:
             self._odometry[member] = odometry
 
-    def decide_direct(
-        self,
-        member: int,
-        step: int,
-        ego_graph: ObservationGraph,
-        mate_graph: ObservationGraph,
-        prediction,
-        mate_odometry: Odometry | None,
-    ) -> FrameDecision:
-        """The ego's own pair with `member` (TrackedEgo.decide)."""
-        return self.direct.decide(member, step, ego_graph, mate_graph, prediction, mate_odometry)
-
-    def pairs(self, step: int, present: list[int]) -> list[Pair]:
-        """The teammate pairs to decide at `step`, of the teammates with a packet of it."""
+    def pairs(self, step: int, present: list[int], budget: int | None = None) -> list[Pair]:
+        """The teammate pairs to decide at `step`, of the teammates with a packet of it;
+        `budget` may lower the conf's pairs_per_frame for this frame."""
         ready = [m for m in present if m in self._anchored and self._has_odometry(m, step)]
         tracked = [
             (a, b) for a, anchored in self._anchored.items() for b in anchored.tracker.teammates
         ]
-        return self.schedule.choose(step, ready, tracked, self._positions)
+        return self.schedule.choose(step, ready, tracked, self._positions, budget)
 
     def decide_pair(
         self,
@@ -132,32 +132,68 @@ class TeamEgo:
         a, b = pair
         if not self._has_odometry(a, step):
             return None
-        return self._anchored[a].decide(b, step, graph_a, graph_b, prediction, odometry_b)
+        anchored = self._anchored[a]
+        decision = anchored.decide(b, step, graph_a, graph_b, prediction, odometry_b)
+        if self._contradicts(pair, graph_a, graph_b, decision):
+            anchored.tracker.end(b)  # its packets may start a new track
+            self._strikes.pop(pair, None)
+        return decision
+
+    def vet_direct(
+        self,
+        member: int,
+        ego_graph: ObservationGraph,
+        mate_graph: ObservationGraph,
+        decision: FrameDecision,
+    ) -> None:
+        """The ego's own decision on its pair with `member`: evidence for or against the
+        ego's own track of it, which is an edge only while its views do not contradict it."""
+        self._contradicts((self.ego, member), ego_graph, mate_graph, decision)
+
+    def _contradicts(
+        self,
+        pair: Pair,
+        graph_a: ObservationGraph,
+        graph_b: ObservationGraph,
+        decision: FrameDecision,
+    ) -> bool:
+        """Count the decision for or against the pair's track; True when it is contradicted
+        (nope.team.contradiction)."""
+        estimate = decision.estimate
+        # Only a fix the track accepted clears it: an overlap that prior-guided matching
+        # found is what a look-alike's own prior lets through.
+        if decision.outcome in ACCEPTED or estimate is None or not estimate.confident:
+            self._strikes.pop(pair, None)
+            return False
+        expected = covisible(estimate.pose, graph_a.positions, graph_b.positions, *self._view)
+        if expected >= self.conf.contradiction_min_covisible:
+            self._strikes[pair] = self._strikes.get(pair, 0) + 1
+        return self._strikes.get(pair, 0) >= self.conf.contradiction_frames
 
     def _has_odometry(self, member: int, step: int) -> bool:
         anchored = self._anchored.get(member)
         return anchored is not None and anchored.tracker.ego.has(step)
 
     def leave(self, member: int) -> None:
-        """A teammate left: its tracks end, and nothing of it stays in the graph."""
-        self.direct.leave(member)
+        """A teammate left: its tracks end, and nothing of it stays in the graph (the
+        ego's own track of it is its own tracker's to end)."""
         for anchored in self._anchored.values():
             anchored.leave(member)
         self._anchored.pop(member, None)
         self._odometry.pop(member, None)
         self._positions.pop(member, None)
+        self._strikes = {p: n for p, n in self._strikes.items() if member not in p}
         self.schedule.forget(member)
 
-    def frame(self, step: int, decided: set[Pair] | frozenset = frozenset()) -> TeamFrame:
-        """The team at `step` (which must have the ego's odometry); `decided` names the
-        teammate pairs decided for this step, the others' live tracks coast."""
+    def frame(
+        self, step: int, direct: list[Edge], decided: set[Pair] | frozenset = frozenset()
+    ) -> TeamFrame:
+        """The team at `step`: `direct` holds the ego's own confident tracks at `step`
+        (`direct_edges`), `decided` the teammate pairs decided for this step; the other
+        pairs' live tracks coast."""
         dropped: list[TrackEstimate] = []
-        edges = []
-        for estimate in self.direct.tracker.frame(step):
-            if estimate.confident:
-                edges.append(self._edge(self.ego, estimate, DIRECT))
-            elif estimate.drop_reason is not None:
-                dropped.append(estimate)
+        limit = self.conf.contradiction_frames
+        edges = [e for e in direct if self._strikes.get((e.a, e.b), 0) < limit]
         for a, anchored in sorted(self._anchored.items()):
             if not anchored.tracker.ego.has(step):
                 continue
@@ -168,15 +204,19 @@ class TeamEgo:
             for estimate in anchored.tracker.frame(step):
                 if estimate.confident:
                     edges.append(self._edge(a, estimate, RELAYED))
-                elif estimate.drop_reason is not None:
+                if estimate.drop_reason is not None:
                     dropped.append(estimate)
         check = check_cycles(edges, [self.ego], self.conf.cycle_chi2)
-        solved = solve(self.ego, check.kept, self.conf.robust_threshold)
+        # A track with few fixes is an edge only where a loop vouches for it.
+        kept = [
+            e
+            for e, looped in zip(check.kept, check.on_loop)
+            if looped or e.support >= self.conf.min_edge_fixes
+        ]
+        solved = solve(self.ego, kept, self.conf.robust_threshold)
         poses = {m: p for m, p in solved.items() if m != self.ego and self._certain(p)}
         self._positions = {m: p.pose[:2] for m, p in poses.items()}
-        return TeamFrame(
-            step, poses, check.kept, check.removed, check.loops, check.inconsistent, dropped
-        )
+        return TeamFrame(step, poses, kept, check.removed, check.loops, check.inconsistent, dropped)
 
     def _certain(self, pose: TeamPose) -> bool:
         return (
@@ -194,3 +234,18 @@ class TeamEgo:
             source,
             int(estimate.accepted_fixes),
         )
+
+
+def direct_edges(ego: int, tracker: Tracker, step: int) -> list[Edge]:
+    """The ego's own confident tracks at `step`, as edges, read without changing them (the
+    ego's tracker applies its own rules at its own frames)."""
+    edges = []
+    for teammate in tracker.teammates:
+        if tracker.state(teammate) not in CONFIDENT:
+            continue
+        found = tracker.predict(teammate, step)
+        if found is not None:
+            pose, covariance = found
+            fixes = tracker.accepted_fixes(teammate)
+            edges.append(Edge(ego, int(teammate), pose, covariance, DIRECT, fixes))
+    return edges

@@ -17,7 +17,8 @@ Rules (the thresholds are TrackerConfig's):
 - **Coast.** A confirmed track without an accepted fix for `coast_after_s` is *coasting*:
   the packets' odometry still carries it, its covariance grows, and a consistent fix makes
   it confirmed again.
-- **End.** At a frame, a track ends (*dropped*) when its teammate left (`Tracker.leave`),
+- **End.** At a frame, a track ends (*dropped*) when its teammate left (`Tracker.leave`)
+  or its keeper ended it (`Tracker.end`),
   when no packet came for `max_packet_gap_s` (silent), when its position sigma exceeds
   `max_position_sigma_m` or its yaw sigma `max_yaw_sigma_deg` at its newest packet
   (uncertain), or when it is
@@ -74,6 +75,7 @@ class DropReason(str, Enum):
     SILENT = "silent"  # no packet for max_packet_gap_s
     UNCERTAIN = "uncertain"  # covariance beyond max_position_sigma_m or max_yaw_sigma_deg
     UNCONFIRMED = "unconfirmed"  # still tentative tentative_timeout_s after its last fix
+    ENDED = "ended"  # ended by whoever keeps the tracker (Tracker.end): e.g. nope.team
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,7 @@ class Track:
         self.twist = twist  # the teammate's last measured twist, when known
         self.last_packet_step = step
         self.left = False
+        self.ended = False  # Tracker.end: the track's keeper no longer believes it
         self._start(step, odometry, fix)
 
     # The state
@@ -306,6 +309,8 @@ class Track:
         position_sigma, yaw_sigma_deg = self._known_sigmas(step)
         if self.left:
             reason = DropReason.LEFT
+        elif self.ended:
+            reason = DropReason.ENDED
         elif step - self.last_packet_step > c.steps(c.max_packet_gap_s):
             reason = DropReason.SILENT
         elif position_sigma > c.max_position_sigma_m or yaw_sigma_deg > c.max_yaw_sigma_deg:

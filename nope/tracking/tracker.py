@@ -116,6 +116,12 @@ class Tracker:
             track.left = True
         self._readings.pop(teammate, None)
 
+    def end(self, teammate: Hashable) -> None:
+        """End the teammate's track at the next frame (its packets may start a new one)."""
+        track = self._tracks.get(teammate)
+        if track is not None:
+            track.ended = True
+
     def estimate(self, teammate: Hashable, step: int) -> TrackEstimate | None:
         """One teammate's track at frame `step` (which must have ego odometry), after the
         rules that end it or make it coast; a track that ends is forgotten. None without a

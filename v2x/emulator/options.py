@@ -27,6 +27,8 @@ class EmulateOptions:
     seed: int = 0
     checkpoint: str | None = None
     alternatives: int | None = None  # the ego matcher's alternative poses; None: the model's
+    team: bool = False  # the egos run the team layer (v2x.ego_team)
+    team_pairs: int | None = None  # its teammate pairs per frame; None: TeamConfig's
     connect: list[str] = field(default_factory=list)  # empty: start an embedded router
     run: str | None = None  # run id; random when None
     epoch: float | None = None  # wall-clock time of step 0; None: as soon as all are ready
@@ -43,6 +45,12 @@ class EmulateOptions:
     grace_s: float = 1.0  # egos keep listening this long after the last capture
     startup_timeout_s: float = 120.0
     progress: bool = True
+
+    def team_config(self) -> dict | None:
+        """The egos' TeamConfig overrides; None without the team layer."""
+        if not self.team:
+            return None
+        return {} if self.team_pairs is None else {"pairs_per_frame": self.team_pairs}
 
     def shaper_config(self) -> ShaperConfig:
         """The channel these options describe."""

@@ -152,6 +152,7 @@ class Orchestrator:
                 end_s=o.duration_s + o.grace_s,
                 checkpoint=o.checkpoint,
                 geomatch={} if o.alternatives is None else {"alternatives": o.alternatives},
+                team=o.team_config(),
                 log_path=str(self.parts / f"ego-{k}.jsonl"),
                 keys=keys,
             )

@@ -38,6 +38,7 @@ from v2x.emulator.run_checks import (
     world_disagrees,
 )
 from v2x.emulator.security_report import SecurityFold, security_line
+from v2x.emulator.team_report import TeamFold
 from v2x.emulator.track_report import TrackingFold
 from v2x.runtime import RunClock
 
@@ -193,6 +194,7 @@ class Report:
         self.children_cpu_s: float | None = None
         self.errors: list[dict[str, Any]] = []  # logged by the processes themselves
         self.tracking = TrackingFold()  # the "tracking" section (v2x.emulator.track_report)
+        self.team_layer = TeamFold()  # the "team" section (v2x.emulator.team_report)
         self.security = SecurityFold(options.insecure)
         self.world_digests: dict[int, dict[str, str]] = defaultdict(dict)  # step -> proc
 
@@ -221,6 +223,7 @@ class Report:
         kind, t, proc = e.get("event"), e.get("t"), e.get("proc", "")
         if "ego" in e:
             self.tracking.add(e)
+            self.team_layer.add(e)
         self.security.add(e)
         if kind == "error":  # from any process, the channel and the router included
             self.errors.append({"proc": proc, "kind": "reported", "error": e.get("error")})
@@ -497,6 +500,7 @@ class Report:
                 "per_ego": self.egos,
             },
             "tracking": self.tracking.build(),
+            "team": self.team_layer.build(),
             "security": self.security.build(),
             "world": {"backend": o.world or "builtin", **world_agreement(self.world_digests)},
             "vehicles": vehicles,
@@ -515,6 +519,19 @@ class Report:
                 "all_processes": self.children_cpu_s,
             },
         }
+
+
+def team_lines(t: dict[str, Any]) -> list[str]:
+    """The summary's team line: none for a run without the team layer."""
+    if not t.get("enabled"):
+        return []
+    return [
+        f"  team      pose availability {fmt(t['pose_availability'], '.3f')} over "
+        f"{t['teammates']} teammates joined to the ego ({fmt(t['poses_through'], '.3f')} "
+        f"through others), false poses {fmt(t['false_pose_rate'], '.4f')}; "
+        f"{t['pairs_decided']} of {t['pairs_planned']} teammate pairs decided; team layer "
+        f"{fmt(t['team_ms_mean'], '.1f')} ms per frame"
+    ]
 
 
 def summary_text(r: dict[str, Any]) -> str:
@@ -557,6 +574,7 @@ def summary_text(r: dict[str, Any]) -> str:
         f"false tracks {fmt(k['false_track_rate'], '.3f')}; {k['tracks_started']} tracks "
         f"started, {sum(k['tracks_dropped'].values())} dropped; tracker "
         f"{fmt(k['tracker_ms']['mean'], '.1f')} ms per frame",
+        *team_lines(r["team"]),
         f"  world     {r['world']['backend']}: the processes' copies agree at "
         f"{r['world']['checked_steps'] - len(r['world']['disagreeing_steps'])} of "
         f"{r['world']['checked_steps']} checked steps",

@@ -1,0 +1,113 @@
+"""The team layer in the emulator: v2x.ego_team and the report's "team" section."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from nope.graph import ObservationGraph
+from nope.odometry import Odometry
+from nope.team import TeamConfig
+from nope.tracking import Tracker
+from v2x.ego_team import LAG_STEPS, EgoTeam, joined_members
+from v2x.emulator.options import EmulateOptions
+from v2x.emulator.report import Report
+
+
+def graph() -> ObservationGraph:
+    positions = np.array([[10.0, 0, 1], [20, 2, 1], [30, -2, 1]], np.float32)
+    return ObservationGraph(positions, np.ones((3, 8), np.float32), np.zeros(3), np.ones(3))
+
+
+def packet(step: int) -> SimpleNamespace:
+    odometry = Odometry(0, step, np.zeros(3), np.eye(3) * 1e-8)
+    return SimpleNamespace(graph=graph(), odometry=odometry)
+
+
+def no_match() -> SimpleNamespace:
+    return SimpleNamespace(
+        overlap=False,
+        geometric_success=False,
+        matches=np.zeros((0, 2), np.int64),
+        pose=np.full(7, np.nan),
+        num_inliers=0,
+        match_probs=None,
+    )
+
+
+def truth(step, packets):
+    return {m: np.array([5.0 * m, 0, 0, 1, 0, 0, 0]) for m in packets}, {0}
+
+
+def test_the_team_layer_plans_within_its_budget_counts_what_it_could_not_decide_and_adapts():
+    events = []
+    team = EgoTeam(lambda kind, **f: events.append({"event": kind, **f}), 0, TeamConfig(), 50)
+    tracker = Tracker()
+    mates = range(1, 9)  # 8 teammates: 28 pairs, more than the 24 of a frame
+    for s in range(12):
+        tracker.ego_odometry(Odometry(0, s, np.zeros(3), np.eye(3) * 1e-8))
+        for m in mates:
+            team.packet(m, s, packet(s))
+        team.tick(s, tracker, truth)
+        # The worker decides 5 pairs of each frame; the rest go unscored.
+        for job in team.take(5):
+            team.result(job, no_match())
+    frames = [e for e in events if e["event"] == "team"]
+    assert [e["step"] for e in frames] == list(range(0, 12 - LAG_STEPS - 1))
+    planned = [e["pairs_planned"] for e in frames]
+    assert planned[0] == TeamConfig().pairs_per_frame  # a full budget at first ...
+    assert planned[1:] == [7] * (len(frames) - 1)  # ... then 2 more than were decided
+    assert all(e["pairs_decided"] == 5 for e in frames)
+    stats = team.stats
+    # Every frame finished so far, plus the one still planned: all counted
+    assert stats.pairs_planned - stats.pairs_decided == stats.pairs_unscored + team.waiting
+    assert team.errors == 0
+
+
+def test_a_path_of_overlapping_views_joins_members_to_the_ego():
+    ids = {0: np.array([1, 2, -1]), 3: np.array([2, 7]), 5: np.array([7, 9]), 6: np.array([11])}
+    assert joined_members(0, ids) == {0, 3, 5}  # 5 through 3; 6 shares nothing; -1 is noise
+
+
+def team_event(step, teammates, planned=4, decided=4):
+    return {
+        "event": "team",
+        "proc": "ego-0",
+        "ego": 0,
+        "step": step,
+        "teammates": teammates,
+        "edges": [[0, 1, "direct"], [1, 2, "teammates"]],
+        "removed": [],
+        "loops": 0,
+        "inconsistent": 0,
+        "pairs_planned": planned,
+        "pairs_decided": decided,
+        "team_ms": 2.0,
+    }
+
+
+def mate(m, joined, pe, direct=True):
+    return {"teammate": m, "joined": joined, "pe_m": pe, "re_deg": None if pe is None else 0.5,
+            "direct": direct}  # fmt: skip
+
+
+def test_report_team_section():
+    report = Report(EmulateOptions(vehicles=3, duration_s=1.0), "r")
+    report.add(team_event(0, [mate(1, True, 0.5), mate(2, False, None)], planned=4, decided=2))
+    report.add(team_event(1, [mate(1, True, 0.4), mate(2, True, 1.0, direct=False)]))
+    report.add(team_event(2, [mate(1, True, None), mate(2, True, 8.0, direct=False)]))
+    t = report.build(interrupted=False, seconds=1.5)["team"]
+    assert t["enabled"] and t["team_frames"] == 3
+    # Joined frames: 1 at 0, 1, 2 (2 good); 2 at 1, 2 (1 good, one 8 m off)
+    assert t["pose_availability"] == pytest.approx(3 / 5)
+    assert t["per_teammate"] == {"0/1": pytest.approx(2 / 3), "0/2": pytest.approx(1 / 2)}
+    assert t["false_pose_rate"] == pytest.approx(1 / 4)
+    assert t["poses_through"] == pytest.approx(2 / 5)
+    assert (t["pairs_planned"], t["pairs_decided"], t["pairs_unscored"]) == (12, 10, 2)
+
+
+def test_a_run_without_the_team_layer_says_so():
+    report = Report(EmulateOptions(vehicles=2, duration_s=1.0), "r")
+    assert report.build(interrupted=False, seconds=1.0)["team"] == {"enabled": False}

@@ -1,0 +1,271 @@
+"""The team layer in the emulator's ego (`v2x emulate --team`): nope.team.TeamEgo, and its
+"team" events.
+
+The ego tracks each teammate itself (v2x.ego_tracking). With the team layer it also keeps
+every teammate's packets of the last steps, and runs one team frame per step, LAG_STEPS
+behind its own observation so that the packets of that step have arrived:
+
+- at the ego's tick of step s, the frame of step t = s - LAG_STEPS - 1, planned one tick
+  earlier, is finished: the teammate pairs decided since then, the ego's own confident
+  tracks at t (nope.team.direct_edges), the cycle check and the pose graph; one "team"
+  event gives every teammate's pose (or none) with its covariance, path and errors
+  against the truth, and which teammates a path of truly overlapping views joined to the
+  ego at t;
+- then step t + 1 is planned: the schedule (nope.team.schedule) picks teammate pairs
+  among the teammates whose packet of that step came, and they wait for the inference
+  worker, which takes them after the ego's own pairs, in the room its batch has left
+  (v2x.ego.Ego.submit). Pairs still not decided when their frame is finished are counted
+  as unscored. How many it plans follows what the worker managed: two more than the
+  previous frame decided, at most `pairs_per_frame`, so that a machine too busy for the
+  whole budget spends it on the pairs the schedule ranks first (live tracks), not on a
+  queue that goes stale.
+
+Every packet's odometry feeds its sender's own tracks (TeamEgo.teammate_odometry), and
+every decision on the ego's own pairs is evidence for or against the ego's track
+(TeamEgo.vet_direct). Truth of which views overlap comes from the ego's snapshot of the
+world at t: each teammate's detections, mapped through the nodes its packet kept.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from codec import Packet
+from nope.dataset import true_correspondences
+from nope.graph import ObservationGraph
+from nope.odometry import pose_from_se2
+from nope.sequence_metrics import pose_errors
+from nope.team import TeamConfig, TeamEgo, direct_edges
+from nope.team.schedule import Pair
+from nope.tracking import Tracker
+from nope.tracking.decisions import FrameDecision
+
+LAG_STEPS = 3  # the team frame runs 300 ms behind the ego's observation
+ADAPT_STEP = 2  # a frame may plan this many pairs more than the previous one decided
+POSE_DECIMALS = 4
+COVARIANCE_DIGITS = 6
+
+
+@dataclass(frozen=True)
+class TeamJob:
+    """One teammate pair waiting for the inference worker."""
+
+    step: int
+    pair: Pair
+    graph_a: ObservationGraph
+    graph_b: ObservationGraph
+
+
+@dataclass
+class TeamStats:
+    frames: int = 0
+    pairs_planned: int = 0
+    pairs_decided: int = 0
+    pairs_unscored: int = 0  # planned, not decided before their frame was finished
+    team_s: float = 0.0  # the team layer's wall time in the ego process
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "pairs_planned": self.pairs_planned,
+            "pairs_decided": self.pairs_decided,
+            "pairs_unscored": self.pairs_unscored,
+            "team_s": self.team_s,
+        }
+
+
+@dataclass
+class _Planned:
+    step: int
+    jobs: list[TeamJob]
+    decided: set[Pair] = field(default_factory=set)
+    out: int = 0  # jobs handed to the worker and not back yet
+
+
+def _rounded(values: np.ndarray, digits: int) -> list[float]:
+    return [float(f"{v:.{digits}g}") for v in np.asarray(values, np.float64).ravel()]
+
+
+class EgoTeam:
+    """TeamEgo fed from the ego process, and the packets it needs."""
+
+    def __init__(
+        self, emit: Callable[..., None], ego: int, conf: TeamConfig, keep_steps: int
+    ) -> None:
+        self.emit = emit
+        self.ego_id = ego
+        self.team = TeamEgo(ego, conf)
+        self.keep_steps = keep_steps
+        self.packets: dict[int, dict[int, Packet]] = {}  # step -> teammate -> packet
+        self.planned: _Planned | None = None
+        self.budget = conf.pairs_per_frame  # this frame's: follows what the worker managed
+        self.stats = TeamStats()
+        self.errors = 0
+
+    # -- from the ego's arrivals and decisions
+
+    def packet(self, mate: int, step: int, packet: Packet) -> None:
+        self.packets.setdefault(step, {})[mate] = packet
+        if packet.odometry is not None and packet.odometry.step == step:
+            self.team.teammate_odometry(mate, packet.odometry)
+
+    def leave(self, mate: int) -> None:
+        self.team.leave(mate)
+        for arrived in self.packets.values():
+            arrived.pop(mate, None)
+
+    def vet_direct(
+        self, mate: int, ego_graph: ObservationGraph, mate_graph: ObservationGraph, decision
+    ) -> None:
+        if isinstance(decision, FrameDecision):
+            self.team.vet_direct(mate, ego_graph, mate_graph, decision)
+
+    # -- the inference worker's share
+
+    @property
+    def waiting(self) -> int:
+        """Jobs of the planned frame not yet handed to the worker."""
+        return 0 if self.planned is None else len(self.planned.jobs)
+
+    def take(self, count: int) -> list[TeamJob]:
+        """Up to `count` jobs for the worker's next batch."""
+        if self.planned is None or count <= 0:
+            return []
+        jobs, self.planned.jobs = self.planned.jobs[:count], self.planned.jobs[count:]
+        self.planned.out += len(jobs)
+        return jobs
+
+    def lost(self, jobs: list[TeamJob]) -> None:
+        """Jobs the worker will never answer (it failed): unscored."""
+        self.stats.pairs_unscored += len(jobs)
+        if self.planned is not None:
+            self.planned.out -= sum(job.step == self.planned.step for job in jobs)
+
+    def result(self, job: TeamJob, prediction: Any) -> None:
+        """The worker's prediction on a job: decided, if its frame is still open."""
+        started = time.perf_counter()
+        planned = self.planned
+        if planned is None or job.step != planned.step:
+            self.stats.pairs_unscored += 1  # its frame was finished before it came back
+            return
+        planned.out -= 1
+        odometry = self.packets.get(job.step, {}).get(job.pair[1])
+        odometry = None if odometry is None else odometry.odometry
+        try:
+            self.team.decide_pair(
+                job.pair, job.step, job.graph_a, job.graph_b, prediction, odometry
+            )
+            planned.decided.add(job.pair)
+            self.stats.pairs_decided += 1
+        except Exception as error:  # noqa: BLE001 - the team layer must not end the run
+            self._error("decide_pair", job.step, error)
+        self.stats.team_s += time.perf_counter() - started
+
+    # -- every tick of the ego
+
+    def tick(
+        self,
+        step: int,
+        tracker: Tracker,
+        truth: Callable[[int, dict[int, Packet]], tuple[dict[int, np.ndarray], set[int]]],
+    ) -> None:
+        """The ego observed `step`: finish the planned frame, plan the next one.
+        truth(t, packets) gives the teammates' true poses in the ego frame at t and the
+        members a path of overlapping views joins to the ego."""
+        started = time.perf_counter()
+        if self.planned is not None:
+            self._finish(self.planned, tracker, truth)
+            done = len(self.planned.decided)
+            self.budget = min(self.team.conf.pairs_per_frame, done + ADAPT_STEP)
+            self.planned = None
+        t = step - LAG_STEPS
+        for old in [s for s in self.packets if s < t - self.keep_steps]:
+            del self.packets[old]
+        arrived = self.packets.get(t, {})
+        if arrived and tracker.ego.has(t):
+            try:
+                chosen = self.team.pairs(t, sorted(arrived), self.budget)
+            except Exception as error:  # noqa: BLE001
+                self._error("pairs", t, error)
+                chosen = []
+            jobs = [TeamJob(t, p, arrived[p[0]].graph, arrived[p[1]].graph) for p in chosen]
+            self.planned = _Planned(t, jobs)
+            self.stats.pairs_planned += len(jobs)
+        self.stats.team_s += time.perf_counter() - started
+
+    def _finish(self, planned: _Planned, tracker: Tracker, truth) -> None:
+        t = planned.step
+        self.stats.pairs_unscored += len(planned.jobs)  # never reached the worker
+        began = time.perf_counter()
+        try:
+            direct = direct_edges(self.ego_id, tracker, t)
+            frame = self.team.frame(t, direct, planned.decided)
+        except Exception as error:  # noqa: BLE001
+            self._error("frame", t, error)
+            return
+        spent = time.perf_counter() - began
+        self.stats.frames += 1
+        poses, joined = truth(t, self.packets.get(t, {}))
+        teammates = []
+        for member, truth_pose in sorted(poses.items()):
+            found = frame.poses.get(member)
+            pose = None if found is None else pose_from_se2(found.pose)
+            pe, re = pose_errors(pose, truth_pose)
+            teammates.append(
+                {
+                    "teammate": member,
+                    "joined": member in joined,
+                    "pose": None
+                    if found is None
+                    else [round(float(v), POSE_DECIMALS) for v in found.pose],
+                    "covariance": None
+                    if found is None
+                    else _rounded(found.covariance, COVARIANCE_DIGITS),
+                    "direct": bool(found is not None and found.direct),
+                    "path": None if found is None else list(found.path),
+                    "pe_m": pe,
+                    "re_deg": re,
+                }
+            )
+        self.emit(
+            "team",
+            ego=self.ego_id,
+            step=t,
+            teammates=teammates,
+            edges=[[e.a, e.b, e.source] for e in frame.edges],
+            removed=[[e.a, e.b, e.source] for e in frame.removed],
+            loops=frame.loops,
+            inconsistent=frame.inconsistent,
+            pairs_planned=len(planned.decided) + len(planned.jobs) + planned.out,
+            pairs_decided=len(planned.decided),
+            team_ms=spent * 1e3,
+        )
+
+    def _error(self, where: str, step: int, error: Exception) -> None:
+        self.errors += 1
+        self.emit(
+            "team_error",
+            ego=self.ego_id,
+            where=where,
+            step=step,
+            error=f"{type(error).__name__}: {error}",
+        )
+
+
+def joined_members(ego: int, ids: dict[int, np.ndarray]) -> set[int]:
+    """Members a path of overlapping views joins to the ego: ids[m] are the true object ids
+    of member m's nodes (what arrived)."""
+    members = sorted(ids)
+    seen, frontier = {ego}, [ego]
+    while frontier:
+        node = frontier.pop()
+        for other in members:
+            if other not in seen and len(true_correspondences(ids[node], ids[other])):
+                seen.add(other)
+                frontier.append(other)
+    return seen
