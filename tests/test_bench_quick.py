@@ -313,3 +313,15 @@ def test_sumo_worlds(tmp_path):
         assert run["test_pairs"] > 0 and 0 <= run["f1"] <= 1
         assert result["accuracy"][world]["summary"]["f1"]["mean"] == run["f1"]
     assert cv2.imread(str(tmp_path / "sumo_worlds.png")) is not None
+
+
+def test_team(tmp_path):
+    from bench import team
+
+    assert team.main(["--out", str(tmp_path), "--quick"]) == 0
+    result = json.loads((tmp_path / "team.json").read_text())
+    row = result["sizes"]["8"]
+    for method in ("pairwise", "team"):
+        assert row[method]["frames"] > 0 and 0 <= row[method]["pose_availability"] <= 1
+    assert row["compute"]["pairs_per_frame"] > 7  # the ego's 7 pairs and teammate pairs
+    assert cv2.imread(str(tmp_path / "team.png")) is not None

@@ -570,3 +570,22 @@ def test_ctrl_c_stops_everything_and_reports(start_run):
     assert t["frames"] == len(frames) and t["teammates_tracked"] == 1
     assert t["pairs"] >= report["ego"]["pairs"] - 2  # all but those beyond the ego's odometry
     assert t["pose_availability"] is not None and t["errors"] == 0
+
+
+def test_a_run_with_the_team_layer_reports_its_frames(start_run, checkpoint):
+    run = start_run(
+        ["--vehicles", "4", "--duration", "4", "--seed", str(SEED), "--checkpoint",
+         str(checkpoint), "--insecure", "--team", "--team-pairs", "2"]
+    )  # fmt: skip
+    status, report = run.finish()
+    assert status == 0, run.output
+    team = report["team"]
+    assert team["enabled"] and team["errors"] == 0
+    frames = [e for e in run.events() if e["event"] == "team"]
+    assert team["team_frames"] == len(frames) > 20  # one per step of the 40, from 300 ms on
+    # 3 teammates, 3 pairs of them, at most 2 planned per frame
+    assert all(e["pairs_planned"] <= 2 for e in frames)
+    assert 0 < team["pairs_decided"] <= team["pairs_planned"]
+    assert team["pairs_unscored"] == team["pairs_planned"] - team["pairs_decided"]
+    assert {t["teammate"] for e in frames for t in e["teammates"]} == {1, 2, 3}
+    assert "team      pose availability" in run.output
