@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from nope.graph import ObservationGraph
 from nope.odometry import Odometry
 from nope.team import TeamConfig
 from nope.tracking import Tracker
+from v2x.cli import main
 from v2x.ego_team import LAG_STEPS, EgoTeam, joined_members
 from v2x.emulator.options import EmulateOptions
 from v2x.emulator.report import Report
@@ -111,3 +114,43 @@ def test_report_team_section():
 def test_a_run_without_the_team_layer_says_so():
     report = Report(EmulateOptions(vehicles=2, duration_s=1.0), "r")
     assert report.build(interrupted=False, seconds=1.0)["team"] == {"enabled": False}
+
+
+def write_log(path, events) -> None:
+    path.write_text("\n".join(json.dumps(e) for e in events) + "\n")
+
+
+def posed(m, direct, path):
+    pose, truth = [10.0 * m, 2.0, 0.1], [10.0 * m, 2.5, 0.1]
+    covariance = [0.04, 0, 0, 0, 0.04, 0, 0, 0, 1e-4]
+    return {**mate(m, True, 0.5, direct), "pose": pose, "truth": truth, "covariance": covariance,
+            "path": path}  # fmt: skip
+
+
+def test_show_team_draws_the_frame_with_the_most_teammates_through_others(tmp_path, capsys):
+    log = tmp_path / "events.jsonl"
+    first = team_event(5, [posed(1, True, [0, 1]), {**mate(2, False, None), "truth": [40, 9, 0]}])
+    second = team_event(6, [posed(1, True, [0, 1]), posed(2, False, [0, 1, 2])])
+    write_log(log, [{"event": "arrival", "proc": "ego-0"}, first, second])
+    out = tmp_path / "team.png"
+    assert main(["show", str(log), "--team", "--out", str(out)]) == 0
+    assert "team frame at step 6: 2 of 2 teammates posed" in capsys.readouterr().out
+    assert cv2.imread(str(out)) is not None
+    assert main(["show", str(log), "--team", "--step", "5", "--out", str(out)]) == 0
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "no such file"),
+        ('{"event": "arrival"}\n', "no team events"),
+        ("{oops\n", "not a JSON line"),
+    ],
+)
+def test_show_team_refuses_a_log_it_cannot_draw_in_one_line(tmp_path, capsys, content, message):
+    log = tmp_path / "events.jsonl"
+    if content is not None:
+        log.write_text(content)
+    assert main(["show", str(log), "--team", "--out", str(tmp_path / "t.png")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

@@ -103,9 +103,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "show",
-        help="draw one pair (both views, matches, bird's-eye view), or with --track one track",
+        help="draw one pair (both views, matches, bird's-eye view), with --track one track, "
+        "or with --team one team frame of an emulation",
     )
-    p.add_argument("dataset", help="dataset directory")
+    p.add_argument(
+        "dataset", help="dataset directory; with --team, the --events log of `v2x emulate --team`"
+    )
     p.add_argument("--pair", type=int, default=0, help="pair index within the split")
     p.add_argument(
         "--track",
@@ -113,6 +116,18 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="K",
         help="a dataset of tracks: draw track K (truth against the tracked estimate, its "
         "covariance ellipses, the single-frame poses, the error over time) instead of a pair",
+    )
+    p.add_argument(
+        "--team",
+        action="store_true",
+        help="draw a team frame from above: every teammate's true pose and team estimate, "
+        "the edges by source, those the cycle check removed (docs/team.md)",
+    )
+    p.add_argument(
+        "--step",
+        type=count,
+        help="with --team: the frame's step (default: the one with the most teammates posed "
+        "through others)",
     )
     p.add_argument("--split", choices=["train", "test"], default="test")
     p.add_argument("--out", required=True, help="PNG file to write")

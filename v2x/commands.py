@@ -228,10 +228,30 @@ def _track_image(dataset, k: int, checkpoint: str | None):
     return track_figure(scene)
 
 
+def _show_team(args: argparse.Namespace) -> int:
+    """`v2x show EVENTS.jsonl --team [--step S]`: one team frame (v2x.team_figure)."""
+    from v2x.team_figure import TeamLogError, pick, team_events, team_figure
+
+    check_file(args.out, f"--out {args.out}", (".png",))
+    try:
+        event = pick(team_events(args.dataset), args.step)
+    except TeamLogError as error:
+        raise CommandError(str(error)) from None
+    written = team_figure(event, args.out)
+    posed = sum(t.get("pose") is not None for t in event["teammates"])
+    print(
+        f"team frame at step {event['step']}: {posed} of {len(event['teammates'])} teammates "
+        f"posed; wrote {written}"
+    )
+    return 0
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     from nope.dataset import Dataset
     from v2x.figures import SUPPORTED_EXTENSIONS, pair_figure, write_png
 
+    if args.team:
+        return _show_team(args)
     check_file(args.out, f"--out {args.out}", SUPPORTED_EXTENSIONS)
     dataset = Dataset(args.dataset, args.split)
     if args.track is not None:

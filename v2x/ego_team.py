@@ -8,8 +8,8 @@ behind its own observation so that the packets of that step have arrived:
 - at the ego's tick of step s, the frame of step t = s - LAG_STEPS - 1, planned one tick
   earlier, is finished: the teammate pairs decided since then, the ego's own confident
   tracks at t (nope.team.direct_edges), the cycle check and the pose graph; one "team"
-  event gives every teammate's pose (or none) with its covariance, path and errors
-  against the truth, and which teammates a path of truly overlapping views joined to the
+  event gives every teammate's pose (or none) with its covariance, path, true pose and
+  errors against the truth, and which teammates a path of truly overlapping views joined to the
   ego at t;
 - then step t + 1 is planned: the schedule (nope.team.schedule) picks teammate pairs
   among the teammates whose packet of that step came, and they wait for the inference
@@ -38,7 +38,7 @@ import numpy as np
 from codec import Packet
 from nope.dataset import true_correspondences
 from nope.graph import ObservationGraph
-from nope.odometry import pose_from_se2
+from nope.odometry import pose_from_se2, se2_from_pose
 from nope.sequence_metrics import pose_errors
 from nope.team import TeamConfig, TeamEgo, direct_edges
 from nope.team.schedule import Pair
@@ -230,6 +230,7 @@ class EgoTeam:
                     "path": None if found is None else list(found.path),
                     "pe_m": pe,
                     "re_deg": re,
+                    "truth": [round(float(v), POSE_DECIMALS) for v in se2_from_pose(truth_pose)],
                 }
             )
         self.emit(

@@ -19,6 +19,10 @@ PALETTE = {
     "tracked estimate": "#882255",  # wine: the teammate where the tracker puts it
     "overlap period": "#56B4E9",  # sky blue: frames whose views truly overlap
     "reference line": "#7F7F7F",  # mid grey, dotted: a bound drawn for reference
+    "team estimate": "#117733",  # green: the teammate where the team's pose graph puts it
+    "own track": "#332288",  # indigo: an edge of the ego's own tracks
+    "teammates' track": "#44AA99",  # teal: an edge between two teammates
+    "removed edge": "#999933",  # olive, dashed: an edge the cycle check removed
 }
 
 LINE_EDGE = "#202020"  # a thin dark edge keeps every line visible on sky, road and white
