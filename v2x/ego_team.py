@@ -44,11 +44,10 @@ from nope.team import TeamConfig, TeamEgo, direct_edges
 from nope.team.schedule import Pair
 from nope.tracking import Tracker
 from nope.tracking.decisions import FrameDecision
+from v2x.ego_tracking import COVARIANCE_DIGITS, POSE_DECIMALS, rounded
 
 LAG_STEPS = 3  # the team frame runs 300 ms behind the ego's observation
 ADAPT_STEP = 2  # a frame may plan this many pairs more than the previous one decided
-POSE_DECIMALS = 4
-COVARIANCE_DIGITS = 6
 
 
 @dataclass(frozen=True)
@@ -85,10 +84,6 @@ class _Planned:
     jobs: list[TeamJob]
     decided: set[Pair] = field(default_factory=set)
     out: int = 0  # jobs handed to the worker and not back yet
-
-
-def _rounded(values: np.ndarray, digits: int) -> list[float]:
-    return [float(f"{v:.{digits}g}") for v in np.asarray(values, np.float64).ravel()]
 
 
 class EgoTeam:
@@ -225,7 +220,7 @@ class EgoTeam:
                     else [round(float(v), POSE_DECIMALS) for v in found.pose],
                     "covariance": None
                     if found is None
-                    else _rounded(found.covariance, COVARIANCE_DIGITS),
+                    else rounded(found.covariance, COVARIANCE_DIGITS),
                     "direct": bool(found is not None and found.direct),
                     "path": None if found is None else list(found.path),
                     "pe_m": pe,

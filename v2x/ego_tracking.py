@@ -72,7 +72,8 @@ class Decided:
     fix_accepted: bool | None  # a fix fused or starting a track; False: all rejected
 
 
-def _rounded(values: np.ndarray, digits: int) -> list[float]:
+def rounded(values: np.ndarray, digits: int) -> list[float]:
+    """Values as plain floats of `digits` significant digits, for the log."""
     return [float(f"{v:.{digits}g}") for v in np.asarray(values, np.float64).ravel()]
 
 
@@ -272,7 +273,7 @@ class EgoTracking:
                 {
                     "teammate": estimate.teammate,
                     "pose": [round(float(v), POSE_DECIMALS) for v in estimate.pose],
-                    "covariance": _rounded(estimate.covariance, COVARIANCE_DIGITS),
+                    "covariance": rounded(estimate.covariance, COVARIANCE_DIGITS),
                     "state": estimate.state.value,
                     "drop_reason": None,
                     "posed": gives_pose(estimate.state),
