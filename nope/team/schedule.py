@@ -64,12 +64,12 @@ class PairSchedule:
         def last(pair: Pair) -> int:
             return self._last.get(pair, never)
 
+        distance = {p: self._predicted(p, positions) for p in candidates if p not in live}
         first = sorted((p for p in candidates if p in live), key=last)
         predicted = sorted(
-            (p for p in candidates if p not in live and self._predicted(p, positions) is not None),
-            key=lambda p: (last(p), self._predicted(p, positions)),
+            (p for p, d in distance.items() if d is not None), key=lambda p: (last(p), distance[p])
         )
-        rest = [p for p in candidates if p not in live and self._predicted(p, positions) is None]
+        rest = [p for p, d in distance.items() if d is None]
         explore = min(len(rest), math.ceil(self.conf.exploration_share * budget))
         chosen = (first + predicted)[: budget - explore]
         chosen += self._explore(rest, budget - len(chosen), exclude=set(chosen))
