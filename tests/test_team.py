@@ -250,3 +250,30 @@ def test_a_track_the_views_keep_contradicting_is_ended(ahead_m):
         if step == 6:
             assert [(e.a, e.b) for e in frame.edges] == [(A, B)]
     assert [(e.a, e.b) for e in frame.edges] == ([] if ahead_m < 80 else [(A, B)])
+
+
+def test_a_doubtful_edge_needs_trusted_ones_to_vouch_for_it_not_another_doubtful_one():
+    from nope.team.cycles import vouched
+
+    bound = TeamConfig().cycle_chi2
+    strong = edge(EGO, B, DIRECT, support=40)
+    # A look-alike of C that the ego and B both see: their two edges agree with each other
+    # around the loop ego - B - C, 30 m off the truth.
+    ghost_c = WORLD[C] + np.array([30.0, 0.0, 0.0])  # the ego's frame is the world's
+    ghost = [
+        Edge(EGO, C, between(WORLD[EGO], ghost_c), EDGE_COVARIANCE, DIRECT, 5),
+        Edge(B, C, between(WORLD[B], ghost_c), EDGE_COVARIANCE, RELAYED, 5),
+    ]
+    assert check_cycles([strong, *ghost], [EGO], bound).removed == []  # the loop agrees
+    assert not any(vouched(e, [strong], bound) for e in ghost)
+    # The same doubtful edge, right: the trusted path ego - B vouches for B - C's partner
+    assert vouched(edge(EGO, C, DIRECT, support=5), [strong, edge(B, C, support=40)], bound)
+    assert not vouched(edge(A, C, support=5), [strong], bound)  # nothing trusted reaches A
+
+
+def test_the_team_ego_keeps_a_correlated_look_alike_out_of_the_graph():
+    team = TeamEgo(EGO, TeamConfig(min_edge_fixes=10))
+    strong = edge(EGO, B, DIRECT, support=40)
+    ghost_direct = edge(EGO, C, DIRECT, (30.0, 0.0, 0.0), 5)
+    frame = team.frame(0, [strong, ghost_direct])
+    assert set(frame.poses) == {B}  # C's only edge has 5 fixes and nothing vouches for it

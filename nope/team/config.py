@@ -28,9 +28,10 @@ class TeamConfig:
     robust_threshold: float = 2.8
     # Two rules keep look-alike alignments out of the graph; both were chosen on towns of
     # seeds apart from the bench's (6001-6009 at 8 vehicles, 6011-6013 at 16), as
-    # docs/team.md tells. Fixes a confident track needs behind it to be an edge, unless a
-    # loop vouches for it: there, tracks more than 5 m off had 5 to 7 fixes (10th to 90th
-    # percentile), right ones 8 to 136.
+    # docs/team.md tells. Fixes a confident track needs behind it to be an edge, unless
+    # edges that have them join its ends and agree with it (nope.team.cycles.vouched):
+    # there, tracks more than 5 m off had 5 to 7 fixes (10th to 90th percentile), right
+    # ones 8 to 136.
     min_edge_fixes: int = 10
     # Negative evidence (nope.team.contradiction): a confident track whose pose puts at
     # least this many of one view's objects in the other's field of view, decided this

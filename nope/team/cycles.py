@@ -119,7 +119,6 @@ class CycleCheck:
     removed: list[Edge]
     loops: int  # loops checked before the first removal
     inconsistent: int  # of them, inconsistent
-    on_loop: list[bool]  # per kept edge: it lies on a loop, all of which agree
 
 
 def check_cycles(edges: list[Edge], roots: list[int], chi2_bound: float) -> CycleCheck:
@@ -141,11 +140,27 @@ def check_cycles(edges: list[Edge], roots: list[int], chi2_bound: float) -> Cycl
         if loops is None:
             loops, inconsistent = len(cycles), bad
         if not suspects:
-            looped = {index for _, walk in cycles for index in walk}
-            on_loop = [index in looped for index in range(len(kept))]
-            return CycleCheck(kept, removed, loops, inconsistent, on_loop)
+            return CycleCheck(kept, removed, loops, inconsistent)
         worst = max(
             suspects,
             key=lambda i: (against[i], kept[i].source != DIRECT, -kept[i].support, -i),
         )
         removed.append(kept.pop(worst))
+
+
+def vouched(edge: Edge, trusted: list[Edge], chi2_bound: float) -> bool:
+    """Do `trusted` edges already join the ends of `edge`, along a path that agrees with it
+    within `chi2_bound`? The path is the most certain one; a loop of this edge and trusted
+    ones only is a check of this edge alone, where two doubtful edges could agree with
+    each other (two vehicles that see the same look-alike)."""
+    tree = spanning_tree(trusted, [edge.a])
+    if edge.b not in tree.parent or edge.a == edge.b:
+        return False
+    up = tree.path_up(edge.b)  # edge indices from b up to its root
+    node = edge.b
+    for index in up:
+        node = trusted[index].joins(node)
+    if node != edge.a:
+        return False  # b's tree has another root: nothing trusted joins it to a
+    walk = [trusted[index] for index in reversed(up)]  # a -> ... -> b
+    return loop_chi2(edge.a, [*walk, edge]) <= chi2_bound

@@ -36,7 +36,7 @@ from nope.graph import ObservationGraph
 from nope.odometry import Odometry
 from nope.team.config import TeamConfig
 from nope.team.contradiction import covisible
-from nope.team.cycles import check_cycles
+from nope.team.cycles import check_cycles, vouched
 from nope.team.edges import DIRECT, RELAYED, Edge
 from nope.team.pose_graph import TeamPose, solve
 from nope.team.schedule import Pair, PairSchedule
@@ -207,12 +207,11 @@ class TeamEgo:
                 if estimate.drop_reason is not None:
                     dropped.append(estimate)
         check = check_cycles(edges, [self.ego], self.conf.cycle_chi2)
-        # A track with few fixes is an edge only where a loop vouches for it.
-        kept = [
-            e
-            for e, looped in zip(check.kept, check.on_loop)
-            if looped or e.support >= self.conf.min_edge_fixes
-        ]
+        # A track with few fixes is an edge only where tracks with enough already join its
+        # ends, and agree with it.
+        strong = [e for e in check.kept if e.support >= self.conf.min_edge_fixes]
+        weak = [e for e in check.kept if e.support < self.conf.min_edge_fixes]
+        kept = strong + [e for e in weak if vouched(e, strong, self.conf.cycle_chi2)]
         solved = solve(self.ego, kept, self.conf.robust_threshold)
         poses = {m: p for m, p in solved.items() if m != self.ego and self._certain(p)}
         self._positions = {m: p.pose[:2] for m, p in poses.items()}
