@@ -292,7 +292,9 @@ class Ego:
         self.stats.tracker_s = self.tracking.total_s
         self.stats.tracking_errors = self.tracking.errors
 
-    def team_truth(self, step: int, packets: dict[int, Packet]):
+    def team_truth(
+        self, step: int, packets: dict[int, Packet]
+    ) -> tuple[dict[int, np.ndarray], set[int]]:
         """The team layer's truth at `step`: every known teammate's true pose in the ego
         frame, and the members a path of truly overlapping views joins to the ego (over
         the nodes that arrived)."""
@@ -402,7 +404,7 @@ class Ego:
         if older is not None:
             self.skip("superseded", mate, older.step)
         self.waiting[mate] = Waiting(t, mate, step, packet)
-        if self.team is not None:
+        if self.team is not None and mate not in self.tracking.left:  # as for its tracks
             self.team.packet(mate, step, packet)
 
     def skip(self, reason: str, mate: int, step: int) -> None:
