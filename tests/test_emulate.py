@@ -274,6 +274,11 @@ def test_bad_flags_are_argparse_errors(flags, capsys):
     assert "error" in capsys.readouterr().err
 
 
+def test_a_team_budget_without_the_team_layer_is_an_error(capsys):
+    assert main(["emulate", "--team-pairs", "4"]) == 2
+    assert "needs --team" in capsys.readouterr().err
+
+
 def test_too_many_vehicles_is_an_error(capsys):
     assert main(["emulate", "--vehicles", "30"]) == 2
     assert "connected vehicles" in capsys.readouterr().err

@@ -420,6 +420,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         world.backend = world_backend(args.world)
     if not (args.vehicles or args.egos or not args.no_channel):
         raise CommandError("nothing to run on this host: no vehicles, no egos and --no-channel")
+    if args.team_pairs is not None and not args.team:
+        raise CommandError("--team-pairs sets the team layer's budget: it needs --team")
     last = args.first_vehicle + args.vehicles
     if last > world.connected_vehicles or args.egos > world.connected_vehicles:
         raise CommandError(
