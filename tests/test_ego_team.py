@@ -14,7 +14,8 @@ from nope.odometry import Odometry
 from nope.team import TeamConfig
 from nope.tracking import Tracker
 from v2x.cli import main
-from v2x.ego_team import LAG_STEPS, EgoTeam, joined_members
+from v2x.ego_team import LAG_STEPS, EgoTeam
+from v2x.ego_truth import joined_members
 from v2x.emulator.options import EmulateOptions
 from v2x.emulator.report import Report
 

@@ -59,9 +59,9 @@ from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
 from nope.team import TeamConfig
-from v2x.ego_team import EgoTeam, TeamJob, joined_members
+from v2x.ego_team import EgoTeam, TeamJob
 from v2x.ego_tracking import EgoTracking
-from v2x.ego_truth import Truth, ground_truth, score, snapshot
+from v2x.ego_truth import Truth, ground_truth, score, snapshot, team_truth
 from v2x.inference_worker import BatchResult, InferenceWorker, PairResult, WorkerError
 from v2x.runtime import (
     Control,
@@ -295,20 +295,10 @@ class Ego:
     def team_truth(
         self, step: int, packets: dict[int, Packet]
     ) -> tuple[dict[int, np.ndarray], set[int]]:
-        """The team layer's truth at `step`: every known teammate's true pose in the ego
-        frame, and the members a path of truly overlapping views joins to the ego (over
-        the nodes that arrived)."""
+        """The team layer's truth at `step` (v2x.ego_truth.team_truth)."""
         assert self.team is not None
         own, past = self.history[step]
-        here = past.vehicle_pose(self.config.vehicle)
-        members = sorted(set(packets) | set(self.team.team.members))
-        poses = {m: relative_pose(here, past.vehicle_pose(m)) for m in members}
-        ids = {self.config.vehicle: np.asarray(own.object_ids)}
-        for mate, packet in packets.items():
-            found = past.detect(mate)
-            if len(found.ids) == packet.original_num_nodes:
-                ids[mate] = np.asarray(found.ids)[packet.node_index]
-        return poses, joined_members(self.config.vehicle, ids)
+        return team_truth(past, own, packets, self.team.team.members)
 
     def wait_for_arrival(self, timeout: float) -> None:
         try:

@@ -22,8 +22,8 @@ behind its own observation so that the packets of that step have arrived:
 
 Every packet's odometry feeds its sender's own tracks (TeamEgo.teammate_odometry), and
 every decision on the ego's own pairs is evidence for or against the ego's track
-(TeamEgo.vet_direct). Truth of which views overlap comes from the ego's snapshot of the
-world at t: each teammate's detections, mapped through the nodes its packet kept.
+(TeamEgo.vet_direct). The truth (v2x.ego_truth.team_truth) comes from the ego's snapshot
+of the world at t: each teammate's detections, mapped through the nodes its packet kept.
 """
 
 from __future__ import annotations
@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from codec import Packet
-from nope.dataset import true_correspondences
 from nope.graph import ObservationGraph
 from nope.odometry import pose_from_se2, se2_from_pose
 from nope.sequence_metrics import pose_errors
@@ -251,17 +250,3 @@ class EgoTeam:
             step=step,
             error=f"{type(error).__name__}: {error}",
         )
-
-
-def joined_members(ego: int, ids: dict[int, np.ndarray]) -> set[int]:
-    """Members a path of overlapping views joins to the ego: ids[m] are the true object ids
-    of member m's nodes (what arrived)."""
-    members = sorted(ids)
-    seen, frontier = {ego}, [ego]
-    while frontier:
-        node = frontier.pop()
-        for other in members:
-            if other not in seen and len(true_correspondences(ids[node], ids[other])):
-                seen.add(other)
-                frontier.append(other)
-    return seen

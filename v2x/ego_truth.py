@@ -13,6 +13,10 @@ gives the pair's ground truth (`ground_truth`):
 - the true relative pose is the teammate's pose in the ego's frame, from
   `vehicle_pose` of both at that step.
 
+With the team layer (v2x.ego_team), `team_truth` gives each team frame's truth: every
+teammate's true pose in the ego frame, and which members a path of truly overlapping
+views (over the nodes that arrived) joins to the ego.
+
 `score` compares one prediction with its truth: the match counts and, where both say the
 views overlap, the pose errors. The ego process (v2x.ego) does the receiving, pairing and
 bookkeeping around them; what a pair is scored against is this module's alone.
@@ -26,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from codec import Packet
+from nope.dataset import true_correspondences
 from nope.geometry import rotation_error_deg, translation_error
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
@@ -90,3 +95,34 @@ def score(truth: Truth, matches: np.ndarray, overlap: bool, pose: np.ndarray) ->
         pe = float(translation_error(pose, truth.pose))
         re = float(rotation_error_deg(pose, truth.pose))
     return Score(counts, pe, re)
+
+
+def team_truth(
+    past: World, own: Observation, packets: dict[int, Packet], members: list[int]
+) -> tuple[dict[int, np.ndarray], set[int]]:
+    """The team layer's truth at the snapshot's step (v2x.ego_team): the true pose [7] in
+    the ego frame of every teammate with a packet of that step or among `members`, and the
+    members a path of truly overlapping views joins to the ego, over the nodes that
+    arrived (a packet that does not fit the snapshot joins nothing)."""
+    here = past.vehicle_pose(own.vehicle)
+    poses = {m: relative_pose(here, past.vehicle_pose(m)) for m in sorted({*packets, *members})}
+    ids = {own.vehicle: np.asarray(own.object_ids)}
+    for mate, packet in packets.items():
+        found = past.detect(mate)
+        if len(found.ids) == packet.original_num_nodes:
+            ids[mate] = np.asarray(found.ids)[packet.node_index]
+    return poses, joined_members(own.vehicle, ids)
+
+
+def joined_members(ego: int, ids: dict[int, np.ndarray]) -> set[int]:
+    """Members a path of overlapping views joins to the ego: ids[m] are the true object ids
+    of member m's nodes (what arrived)."""
+    members = sorted(ids)
+    seen, frontier = {ego}, [ego]
+    while frontier:
+        node = frontier.pop()
+        for other in members:
+            if other not in seen and len(true_correspondences(ids[node], ids[other])):
+                seen.add(other)
+                frontier.append(other)
+    return seen
