@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import codec
-from v2x.ego_truth import Truth, ground_truth, score, snapshot
+from v2x.ego_truth import Snapshot, Truth, ground_truth, score
 from v2x.world import World
 
 SEED = 2  # in this town vehicles 0, 1 and 2 see common objects nearly all the time
@@ -15,7 +15,7 @@ SEED = 2  # in this town vehicles 0, 1 and 2 see common objects nearly all the t
 def test_snapshot_detects_like_a_fresh_world():
     world = World(None, SEED)
     world.step(20)
-    frozen = snapshot(world)
+    frozen = Snapshot(world)
     world.step(7)  # the original moves on; the snapshot must not
     fresh = World(None, SEED)
     fresh.step(20)
@@ -33,7 +33,7 @@ def test_ground_truth_follows_the_nodes_the_codec_kept():
     data = codec.encode(mate.graph, budget=1200, sender_id=1, timestamp_ns=10 * 10**8)
     packet = codec.decode(data)
     assert packet.dropped  # the budget forces the codec to drop nodes
-    truth = ground_truth(snapshot(world), own, 1, packet, max_nodes=128)
+    truth = ground_truth(Snapshot(world), own, 1, packet, max_nodes=128)
     assert truth is not None
     kept_ids = mate.object_ids[packet.node_index]
     for i, j in truth.matches:
@@ -44,7 +44,7 @@ def test_ground_truth_follows_the_nodes_the_codec_kept():
     assert truth.overlap == bool(expected)
     # A packet of another world (node count differs) is refused, not scored wrongly.
     other = codec.decode(codec.encode(mate.graph.subgraph(np.arange(2)), sender_id=1))
-    assert ground_truth(snapshot(world), own, 1, other, max_nodes=128) is None
+    assert ground_truth(Snapshot(world), own, 1, other, max_nodes=128) is None
 
 
 def test_score_counts_matches_and_gives_pose_errors_only_where_both_overlap():

@@ -27,7 +27,7 @@ from nope.pose import relative_pose
 from nope.tracking import TrackerConfig
 from v2x.cli import main
 from v2x.ego_tracking import EgoTracking
-from v2x.ego_truth import ground_truth, snapshot
+from v2x.ego_truth import Snapshot, ground_truth
 from v2x.emulator.options import EmulateOptions
 from v2x.emulator.report import Report, max_window_bytes, parts_dir_for, summary_text
 from v2x.inference_worker import PairResult
@@ -109,7 +109,7 @@ def test_ego_tracking_follows_teammates_late_lost_and_leaving():
 
     for s in range(26):
         world.step(1 if s else 0)
-        history[s] = (world.observe(0), snapshot(world))
+        history[s] = (world.observe(0), Snapshot(world))
         for mate in (1, 2):
             graph, odometry = world.observe(mate).graph, world.odometry(mate)
             data = codec.encode(graph, sender_id=mate, timestamp_ns=s * 10**8, odometry=odometry)

@@ -10,7 +10,7 @@ logged as "rejected", and never decoded or scored.
 
 The ego is connected vehicle k. It steps its own copy of the world in lockstep with real
 time (the vehicles' schedule) and keeps, for the last `history_steps` steps, its own
-observation and a frozen snapshot of the world (v2x.ego_truth.snapshot). A packet says when
+observation and a frozen snapshot of the world (v2x.ego_truth.Snapshot). A packet says when
 it was captured (`v2x.runtime.step_of`), so the ego pairs it with its own observation of
 that same step, and the snapshot of that step gives the ground truth the pair is scored
 against (v2x.ego_truth explains how).
@@ -61,7 +61,7 @@ from nope.pose import relative_pose
 from nope.team import TeamConfig
 from v2x.ego_team import EgoTeam, TeamJob
 from v2x.ego_tracking import EgoTracking
-from v2x.ego_truth import Truth, ground_truth, score, snapshot, team_truth
+from v2x.ego_truth import Snapshot, Truth, ground_truth, score, team_truth
 from v2x.inference_worker import BatchResult, InferenceWorker, PairResult, WorkerError
 from v2x.runtime import (
     Control,
@@ -195,7 +195,7 @@ class Ego:
             self.team = EgoTeam(log.event, config.vehicle, conf, config.history_steps)
         # A secured run trusts only packets signed by the run's vehicles.
         self.verifier = verifier_for(config.keys) if config.keys is not None else None
-        self.history: OrderedDict[int, tuple[Observation, World]] = OrderedDict()
+        self.history: OrderedDict[int, tuple[Observation, Snapshot]] = OrderedDict()
         self.waiting: dict[int, Waiting] = {}  # teammate -> its newest unscored packet
         self.out: Batch | None = None  # the batch at the worker
         # Seconds per pair at the worker: first from its warm-up batch, then from every batch.
@@ -271,7 +271,7 @@ class Ego:
             own = self.world.observe(self.config.vehicle)
             if s % DIGEST_EVERY_STEPS == 0:
                 self.log.event("world_digest", step=s, digest=self.world.digest())
-            self.history[s] = (own, snapshot(self.world))
+            self.history[s] = (own, Snapshot(self.world))
             self.track_frame(s)
             if self.team is not None:
                 self.team.tick(s, self.tracking.tracker, self.team_truth)

@@ -1,6 +1,6 @@
 """The ego's ground truth: what it scores NOPE's predictions against (v2x.ego).
 
-The ego keeps, for every step it observed, its own observation and a frozen `snapshot` of
+The ego keeps, for every step it observed, its own observation and a frozen `Snapshot` of
 its world copy. A teammate's packet says when it was captured, so the snapshot of that step
 gives the pair's ground truth (`ground_truth`):
 
@@ -35,20 +35,34 @@ from nope.geometry import rotation_error_deg, translation_error
 from nope.metrics import MatchCounts
 from nope.pose import relative_pose
 from v2x.world import Observation, World
+from v2x.world.sensor import Detections
 
 
-def snapshot(world: World) -> World:
-    """A frozen copy of the world at its current step, for `detect` and `vehicle_pose` later.
+class Snapshot:
+    """A frozen copy of the world at one step, for `detect` and `vehicle_pose` later.
 
     World caches the objects and the vehicle poses of the current step (both freshly built
     arrays) until the next step(); a shallow copy taken with those caches filled keeps
-    them, and its step index, while the original moves on. Never step a snapshot: it shares
-    the traffic state with the original. tests/test_ego_truth.py checks that a snapshot
-    detects exactly what a fresh world stepped to the same step detects.
+    them, and its step index, while the original moves on. Never step the copy: it shares
+    the traffic state with the original. Each vehicle's detections are made once: the
+    pairs' truth and the team layer's both ask for them. tests/test_ego_truth.py checks
+    that a snapshot detects exactly what a fresh world stepped to the same step detects.
     """
-    world.objects()
-    world.vehicle_state(0)
-    return copy.copy(world)
+
+    def __init__(self, world: World) -> None:
+        world.objects()
+        world.vehicle_state(0)
+        self._world = copy.copy(world)
+        self.step_index = world.step_index
+        self._found: dict[int, Detections] = {}
+
+    def detect(self, vehicle: int) -> Detections:
+        if vehicle not in self._found:
+            self._found[vehicle] = self._world.detect(vehicle)
+        return self._found[vehicle]
+
+    def vehicle_pose(self, vehicle: int) -> np.ndarray:
+        return self._world.vehicle_pose(vehicle)
 
 
 @dataclass
@@ -59,7 +73,7 @@ class Truth:
 
 
 def ground_truth(
-    past: World, own: Observation, mate: int, packet: Packet, max_nodes: int
+    past: Snapshot, own: Observation, mate: int, packet: Packet, max_nodes: int
 ) -> Truth | None:
     """Truth for one pair at the snapshot's step; None when the packet does not fit it.
 
@@ -98,7 +112,7 @@ def score(truth: Truth, matches: np.ndarray, overlap: bool, pose: np.ndarray) ->
 
 
 def team_truth(
-    past: World, own: Observation, packets: dict[int, Packet], members: list[int]
+    past: Snapshot, own: Observation, packets: dict[int, Packet], members: list[int]
 ) -> tuple[dict[int, np.ndarray], set[int]]:
     """The team layer's truth at the snapshot's step (v2x.ego_team): the true pose [7] in
     the ego frame of every teammate with a packet of that step or among `members`, and the
