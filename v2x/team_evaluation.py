@@ -11,7 +11,6 @@ tracks; both come from the same run, so they see the same packets and prediction
 from __future__ import annotations
 
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +23,7 @@ from nope.team import TeamConfig, TeamEgo, direct_edges
 from nope.team.metrics import MemberFrame
 from nope.tracking import TrackerConfig
 from nope.tracking.decisions import TrackedDecisions, TrackedEgo
+from v2x.ego_truth import joined_members
 from v2x.team_scenes import EGO, TeamScene
 
 
@@ -43,18 +43,6 @@ class SceneRun:
     network_s: list[float] = field(default_factory=list)  # per frame
     pairwise_s: list[float] = field(default_factory=list)  # the ego's own tracks, per frame
     team_s: list[float] = field(default_factory=list)  # the team layer on top, per frame
-
-
-def reachable(overlaps: np.ndarray, ego: int = EGO) -> set[int]:
-    """Members a path of overlapping views joins to the ego."""
-    seen, queue = {ego}, deque([ego])
-    while queue:
-        node = queue.popleft()
-        for other in np.flatnonzero(overlaps[node]).tolist():
-            if other not in seen:
-                seen.add(other)
-                queue.append(other)
-    return seen
 
 
 def _predict(model: Any, pairs: list[tuple[Any, Any]]) -> list[Any]:
@@ -120,7 +108,7 @@ def run_scene(
         run.team_s.append((planned - began) + (done - direct_done))
         run.pairs_per_frame.append(len(jobs))
         _judge_edges(run, now, frame)
-        joined = reachable(now.overlaps())
+        joined = joined_members(EGO, {m: view.object_ids for m, view in enumerate(views)})
         for m in mates:
             truth = _truth(now, EGO, m)
             pe, re = pose_errors(pairwise_pose[m], truth)

@@ -5,7 +5,8 @@ town, vehicle 0 the ego, as in `v2x emulate --vehicles N`. At every step it hold
 member's odometry and true pose, the ego's own graph as observed, and every teammate's
 graph and odometry after the codec, at the budget the channel gives N senders (the
 shaper's auto_budget at 7.2 Mbit/s). Object ids of what arrived give the truth of which
-views overlap. `v2x bench team` judges the ego on such scenes (v2x.team_evaluation).
+views overlap (v2x.ego_truth.joined_members). `v2x bench team` judges the ego on such
+scenes (v2x.team_evaluation).
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 
 import codec
-from nope.dataset import true_correspondences
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry
 from v2x.over_codec import as_registry
@@ -41,16 +41,6 @@ class MemberView:
 class TeamStep:
     step: int
     members: list[MemberView]  # index = vehicle
-
-    def overlaps(self) -> np.ndarray:
-        """[N x N] bool: do members i and j see a common object (what arrived)."""
-        n = len(self.members)
-        table = np.zeros((n, n), bool)
-        for i in range(n):
-            for j in range(i + 1, n):
-                ids_i, ids_j = self.members[i].object_ids, self.members[j].object_ids
-                table[i, j] = table[j, i] = bool(len(true_correspondences(ids_i, ids_j)))
-        return table
 
 
 @dataclass(frozen=True)

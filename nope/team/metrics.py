@@ -47,7 +47,7 @@ class MemberFrame:
     scene: int
     member: int
     step: int
-    reachable: bool  # a path of overlapping views joins it to the ego now
+    joined: bool  # a path of overlapping views joins it to the ego now
     pe_m: float | None  # None without a pose
     re_deg: float | None
     direct: bool  # the pose is the ego's own (else it came through others)
@@ -69,10 +69,10 @@ def team_metrics(frames: Sequence[MemberFrame]) -> dict:
     counted, from_first, per_teammate = [], [], {}
     for (scene, member), own in sorted(by_member.items()):
         own.sort(key=lambda f: f.step)
-        first = next((k for k, f in enumerate(own) if f.reachable), None)
+        first = next((k for k, f in enumerate(own) if f.joined), None)
         if first is None:
             continue
-        joined = [f for f in own if f.reachable]
+        joined = [f for f in own if f.joined]
         counted.extend(joined)
         from_first.extend(own[first:])
         per_teammate[f"{scene}/{member}"] = sum(f.good for f in joined) / len(joined)
