@@ -27,7 +27,7 @@ graph is solved afresh every frame from the tracks, which carry the memory.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,7 +61,6 @@ class TeamFrame:
     removed: list[Edge]  # ... and those it removed
     loops: int  # loops checked
     inconsistent: int  # of them, inconsistent before any removal
-    dropped: list[TrackEstimate] = field(default_factory=list)  # tracks that ended
 
 
 class TeamEgo:
@@ -191,7 +190,6 @@ class TeamEgo:
         """The team at `step`: `direct` holds the ego's own confident tracks at `step`
         (`direct_edges`), `decided` the teammate pairs decided for this step; the other
         pairs' live tracks coast."""
-        dropped: list[TrackEstimate] = []
         limit = self.conf.contradiction_frames
         edges = [e for e in direct if self._strikes.get((e.a, e.b), 0) < limit]
         for a, anchored in sorted(self._anchored.items()):
@@ -204,8 +202,6 @@ class TeamEgo:
             for estimate in anchored.tracker.frame(step):
                 if estimate.confident:
                     edges.append(self._edge(a, estimate, RELAYED))
-                if estimate.drop_reason is not None:
-                    dropped.append(estimate)
         check = check_cycles(edges, [self.ego], self.conf.cycle_chi2)
         # A track with few fixes is an edge only where tracks with enough already join its
         # ends, and agree with it.
@@ -215,7 +211,7 @@ class TeamEgo:
         solved = solve(self.ego, kept, self.conf.robust_threshold)
         poses = {m: p for m, p in solved.items() if m != self.ego and self._certain(p)}
         self._positions = {m: p.pose[:2] for m, p in poses.items()}
-        return TeamFrame(step, poses, kept, check.removed, check.loops, check.inconsistent, dropped)
+        return TeamFrame(step, poses, kept, check.removed, check.loops, check.inconsistent)
 
     def _certain(self, pose: TeamPose) -> bool:
         return (
