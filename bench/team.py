@@ -205,13 +205,12 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    out = Path(args.out)
+    from v2x.outputs import OutputError, check_directory
+
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / ".write-test").touch()
-        (out / ".write-test").unlink()
-    except OSError as error:
-        print(f"bench.team: cannot write to {out}: {error.strerror}", file=sys.stderr)
+        out = check_directory(args.out, f"--out {args.out}")
+    except OutputError as error:
+        print(f"bench.team: {error}", file=sys.stderr)
         return 2
     import torch
 
