@@ -23,7 +23,6 @@ from v2x.shaper import DEFAULT_RATE_BPS, auto_budget
 from v2x.world import World, WorldConfig
 
 EGO = 0  # the ego is connected vehicle 0
-HZ = 10.0
 
 
 @dataclass(frozen=True)
@@ -51,9 +50,9 @@ class TeamScene:
     steps: list[TeamStep]
 
 
-def team_budget(vehicles: int) -> int:
-    """Bytes per packet when `vehicles` senders share the channel at 10 Hz."""
-    return auto_budget(DEFAULT_RATE_BPS, HZ, vehicles)
+def team_budget(vehicles: int, hz: float) -> int:
+    """Bytes per packet when `vehicles` senders share the channel at `hz`."""
+    return auto_budget(DEFAULT_RATE_BPS, hz, vehicles)
 
 
 def simulate_scene(
@@ -70,7 +69,7 @@ def simulate_scene(
         raise ValueError(
             f"a team of {vehicles} needs 2 .. {config.connected_vehicles} connected vehicles"
         )
-    budget = team_budget(vehicles)
+    budget = team_budget(vehicles, config.hz)
     registry = as_registry(book)
     world = World(config, seed)
     try:
