@@ -21,6 +21,7 @@ from codec.codebook import CODEBOOKS, AnyCodebook, PQCodebook
 from codec.encoder import dequantize_positions
 from codec.odometry import unpack_odometry
 from codec.quantizers import QUANTIZER_NAMES, dequantize, layout, normalize_rows
+from codec.sensor_noise import unpack_noise
 from codec.wire import (
     CRC,
     CRC_SIZE,
@@ -37,6 +38,7 @@ from nope.odometry import Odometry
 
 # plain ints: IntFlag ops cost ~5 us each
 EDGES, DROPPED, ODOMETRY = int(Flag.EDGES), int(Flag.DROPPED), int(Flag.ODOMETRY)
+NOISE = int(Flag.NOISE)
 ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
 MAX_BODY_KEYS = 16
 CONFIDENCE_TABLE = np.arange(256, dtype=np.float32) / np.float32(255)  # wire byte -> float32
@@ -159,6 +161,8 @@ def _expected_keys(quantizer: str, scalar: str | None, flags: int) -> frozenset[
         keys.add("edges")
     if flags & ODOMETRY:
         keys.add("odo")
+    if flags & NOISE:
+        keys.add("noise")
     return frozenset(keys)
 
 
@@ -202,7 +206,8 @@ def decode(
     graph's edges are delaunay_edges of the decoded positions, which ObservationGraph builds
     when first asked for (the sender's edges are the same function of the same numbers; see
     docs/wire-format.md). With flag ODOMETRY the sender's odometry record is checked
-    (docs/wire-format.md, 4.3) and returned as `Packet.odometry`.
+    (docs/wire-format.md, 4.3) and returned as `Packet.odometry`; with flag NOISE the
+    declared sensor noise (4.4) as the graph's `noise`.
     """
     if not isinstance(data, bytes | bytearray | memoryview):
         raise DecodeError(f"expected bytes, got {type(data).__name__}")
@@ -300,10 +305,15 @@ def decode(
         odometry = unpack_odometry(body["odo"])
         if isinstance(odometry, str):  # why the record is invalid
             raise DecodeError(odometry)
+    noise = None
+    if flags & NOISE:
+        noise = unpack_noise(body["noise"])
+        if isinstance(noise, str):  # why the record is invalid
+            raise DecodeError(noise)
     # Every array is already in the graph's dtype and shape, checked above; with edges=None
     # the graph builds delaunay_edges(positions) when first asked for.
     graph = ObservationGraph.from_checked(
-        dequantize_positions(pos_cm), features, class_ids, confidences, edges
+        dequantize_positions(pos_cm), features, class_ids, confidences, edges, noise
     )
     return Packet(
         version,

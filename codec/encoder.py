@@ -26,6 +26,7 @@ from codec.quantizers import (
     layout,
     quantize,
 )
+from codec.sensor_noise import NOISE_BYTES, pack_noise
 from codec.wire import (
     CRC,
     HEADER,
@@ -42,6 +43,7 @@ from nope.graph import ObservationGraph, delaunay_edges
 from nope.odometry import Odometry
 
 EDGES, DROPPED, ODOMETRY = int(Flag.EDGES), int(Flag.DROPPED), int(Flag.ODOMETRY)
+NOISE = int(Flag.NOISE)
 INT16_CM = 32767  # |position| <= 327.67 m travels as int16 cm, beyond that as int32 cm
 INT32_CM = 2**31 - 1
 
@@ -177,11 +179,13 @@ class _Planner:
         books: Books | AnyCodebook | None,
         send_edges: bool,
         send_odometry: bool = False,
+        send_noise: bool = False,
     ) -> None:
         self.nodes = nodes
         self.books = books if isinstance(books, dict) else _books(books)
         self.send_edges = send_edges
         self.send_odometry = send_odometry  # every layout then carries the "odo" record
+        self.send_noise = send_noise  # ... and the "noise" record
         self._edges: dict[int, np.ndarray] = {}  # by kept count: Delaunay is the costly part
 
     def edges(self, n: int) -> np.ndarray:
@@ -202,7 +206,8 @@ class _Planner:
             features = (quantizer, nodes.dim, None)
         edges = len(self.edges(n)) if self.send_edges else None
         dropped_from = nodes.count if n < nodes.count else None
-        return _entries(*features, n, *nodes.wide(n), dropped_from, edges, self.send_odometry)
+        records = self.send_odometry, self.send_noise
+        return _entries(*features, n, *nodes.wide(n), dropped_from, edges, *records)
 
     def size(self, quantizer: str, n: int) -> int:
         """Exact packet length, by arithmetic (plus a triangulation when edges are sent)."""
@@ -227,11 +232,13 @@ def _entries(
     dropped_from: int | None,
     edges: int | None,
     odometry: bool = False,
+    noise: bool = False,
 ) -> tuple[Entry, ...]:
     """Body layout of n nodes: features as `scalar` ("pq": PQ codes) of `width` per node,
     with the codebook `fingerprint` (None without one), the node list when they are the
-    kept ones of `dropped_from` nodes, `edges` edges when they are sent, and the odometry
-    record when `odometry` (a fixed length: it never depends on the values)."""
+    kept ones of `dropped_from` nodes, `edges` edges when they are sent, the odometry record
+    when `odometry` and the noise record when `noise` (fixed lengths: they never depend on
+    the values)."""
     entries: list[Entry] = [
         ("pos", ("<i4" if wide_pos else "<i2", (n, 3))),
         ("cls", ("<u2" if wide_cls else "|u1", (n,))),
@@ -249,6 +256,8 @@ def _entries(
         entries.append(("edges", ("<u2", (edges, 2))))
     if odometry:
         entries.append(("odo", FixedBin(ODOMETRY_BYTES)))
+    if noise:
+        entries.append(("noise", FixedBin(NOISE_BYTES)))
     return tuple(entries)
 
 
@@ -348,7 +357,7 @@ def _write(
     sender_id: int,
     seq: int,
     timestamp_ns: int,
-    odometry_record: bytes | None,
+    records: dict[str, bytes],
 ) -> bytes:
     kept = nodes.kept(plan.num_kept)
     features = nodes.features[kept]
@@ -369,14 +378,16 @@ def _write(
     if plan.edges is not None:
         flags |= EDGES
         arrays["edges"] = plan.edges
-    if odometry_record is not None:
+    if "odo" in records:
         flags |= ODOMETRY
+    if "noise" in records:
+        flags |= NOISE
     body: dict[str, object] = {}
     for key, value in plan.entries:
         if isinstance(value, int):
             body[key] = value
         elif isinstance(value, FixedBin):
-            body[key] = odometry_record  # the only fixed-length bin; its length is checked below
+            body[key] = records[key]  # a fixed-length record; its length is checked below
         else:
             body[key] = pack_array(arrays[key], value)
     body_bytes = msgpack.packb(body, use_bin_type=True)
@@ -421,7 +432,9 @@ def encode(
     compact one (fewest bytes per node). A fixed quantizer drops nodes the same way.
     send_edges=True adds the Delaunay edges of the sent positions (flag EDGES).
     odometry: the sender's own odometry (flag ODOMETRY, body key "odo", a fixed 50 bytes
-    more); it counts in the budget and always stays when nodes are dropped. Raises
+    more); it counts in the budget and always stays when nodes are dropped. The graph's
+    declared sensor noise, when it has one, goes the same way (flag NOISE, body key
+    "noise", a fixed 12 bytes more). Raises
     ValueError for invalid input (an odometry a decoder would refuse included) or a budget
     below the smallest possible packet. Same input, same bytes.
     """
@@ -430,13 +443,17 @@ def encode(
     _check_uint("timestamp_ns", timestamp_ns, 64)
     if budget is not None and not isinstance(budget, int | np.integer):
         raise ValueError(f"budget must be an integer or None, got {budget!r}")
-    odometry_record = None if odometry is None else pack_odometry(odometry)
+    records = {}
+    if odometry is not None:
+        records["odo"] = pack_odometry(odometry)
+    if graph.noise is not None:
+        records["noise"] = pack_noise(graph.noise)
     nodes = _Nodes(graph)
     books = _books(codebook)
     candidates = _candidates(quantizer, books, nodes.dim)
-    planner = _Planner(nodes, books, send_edges, odometry_record is not None)
+    planner = _Planner(nodes, books, send_edges, "odo" in records, "noise" in records)
     plan = _choose(planner, candidates, budget)
-    return _write(nodes, plan, books, sender_id, seq, timestamp_ns, odometry_record)
+    return _write(nodes, plan, books, sender_id, seq, timestamp_ns, records)
 
 
 def encoded_size(
@@ -449,26 +466,32 @@ def encoded_size(
     """Exact length of encode(graph, quantizer=quantizer, ...) with no budget, by arithmetic.
 
     An odometry adds its fixed 50 bytes whatever its values; it is validated as encode
-    validates it, so both raise the same ValueError for one a decoder would refuse."""
+    validates it, so both raise the same ValueError for one a decoder would refuse; so is
+    the graph's declared noise."""
     if odometry is not None:
         pack_odometry(odometry)
+    if graph.noise is not None:
+        pack_noise(graph.noise)
     nodes = _Nodes(graph)
     books = _books(codebook)
     (quantizer,) = _candidates(quantizer, books, nodes.dim)
-    return _Planner(nodes, books, send_edges, odometry is not None).size(quantizer, nodes.count)
+    planner = _Planner(nodes, books, send_edges, odometry is not None, graph.noise is not None)
+    return planner.size(quantizer, nodes.count)
 
 
 def smallest_packet_size(
     dim: int,
     codebook: AnyCodebook | Sequence[AnyCodebook] | None = None,
     odometry: bool = False,
+    noise: bool = False,
 ) -> int:
     """The fewest bytes any packet of `dim`-wide features takes: no nodes, under the most
-    compact quantizer, with the odometry record when `odometry` (50 bytes more). A budget
-    below it can carry nothing (encode raises ValueError)."""
+    compact quantizer, with the odometry record when `odometry` (50 bytes more) and the
+    noise record when `noise` (12 bytes more). A budget below it can carry nothing
+    (encode raises ValueError)."""
     empty = ObservationGraph(
         np.zeros((0, 3)), np.zeros((0, dim), np.float32), np.zeros(0, np.int64), np.zeros(0)
     )
     books = _books(codebook)
-    planner = _Planner(_Nodes(empty), books, send_edges=False, send_odometry=bool(odometry))
+    planner = _Planner(_Nodes(empty), books, False, bool(odometry), bool(noise))
     return min(planner.size(q, 0) for q in _candidates(None, books, dim))

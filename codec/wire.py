@@ -36,13 +36,15 @@ class Flag(enum.IntFlag):
     EDGES = 0x0001  # body has "edges": the Delaunay edges as uint16 pairs
     DROPPED = 0x0002  # nodes were dropped to fit the budget: body has "idx" and "n0"
     ODOMETRY = 0x0004  # body has "odo": the sender's odometry record (codec/odometry.py)
+    NOISE = 0x0008  # body has "noise": the sender's declared sensor noise (codec/sensor_noise.py)
 
 
-KNOWN_FLAGS = int(Flag.EDGES | Flag.DROPPED | Flag.ODOMETRY)
+KNOWN_FLAGS = int(Flag.EDGES | Flag.DROPPED | Flag.ODOMETRY | Flag.NOISE)
 
 
 class FixedBin(NamedTuple):
-    """A body value that is one msgpack bin of exactly `length` bytes (the "odo" record).
+    """A body value that is one msgpack bin of exactly `length` bytes (a fixed record:
+    "odo" or "noise").
 
     A NamedTuple, so that the cached size lookups hash it in C."""
 
@@ -51,7 +53,7 @@ class FixedBin(NamedTuple):
 
 # Body entries, in the order the encoder writes them. A value is an array Spec, an int
 # (msgpack uint) or a FixedBin.
-BODY_KEYS = ("pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges", "odo")
+BODY_KEYS = ("pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges", "odo", "noise")
 Entry = tuple[str, "Spec | int | FixedBin"]
 
 

@@ -10,6 +10,7 @@ Every pair becomes rows of fixed-size tensors padded to the largest graph in the
     ego_adjacency     [B x N x N] float  A_ij = ||v_i - v_j|| on Delaunay edges, else 0
     ego_edge_mask     [B x N x N] bool   Delaunay neighbours plus the node itself
     ego_num_nodes     [B]         long
+    ego_noise         [B x 2]     float  declared (depth_rel_sigma, bearing_sigma_deg); NaN if none
     (and the same `mate_*` keys with M in place of N)
 
 and, from `collate` only (ground truth):
@@ -28,6 +29,7 @@ callers building graphs themselves, and `canonicalize` applies it to a pair.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -36,6 +38,13 @@ from torch import Tensor
 
 from nope.dataset import PairRecord
 from nope.graph import ObservationGraph
+from nope.sensor_noise import SensorNoise
+
+
+def declared_noise(data: dict[str, Tensor], side: str, k: int) -> SensorNoise | None:
+    """Pair k's declared noise on `side` ("ego" or "mate"), as its graph carried it."""
+    depth, bearing = data[f"{side}_noise"][k].tolist()
+    return None if math.isnan(depth) else SensorNoise(depth, bearing)
 
 
 def canonical_order(graph: ObservationGraph) -> np.ndarray:
@@ -88,7 +97,10 @@ def _pad_graphs(graphs: Sequence[ObservationGraph], prefix: str) -> dict[str, Te
     mask = np.zeros((b, n), bool)
     adjacency = np.zeros((b, n, n), np.float32)
     edge_mask = np.zeros((b, n, n), bool)
+    noise = np.full((b, 2), np.nan, np.float32)
     for k, g in enumerate(graphs):
+        if g.noise is not None:
+            noise[k] = g.noise.depth_rel_sigma, g.noise.bearing_sigma_deg
         m = g.num_nodes
         if m == 0:
             continue  # an empty graph is all padding (its feature width may even differ)
@@ -112,6 +124,7 @@ def _pad_graphs(graphs: Sequence[ObservationGraph], prefix: str) -> dict[str, Te
         f"{prefix}_adjacency": torch.from_numpy(adjacency),
         f"{prefix}_edge_mask": torch.from_numpy(edge_mask),
         f"{prefix}_num_nodes": torch.from_numpy(mask.sum(1).astype(np.int64)),
+        f"{prefix}_noise": torch.from_numpy(noise),
     }
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry
+from nope.sensor_noise import SensorNoise
 
 
 @dataclass
@@ -67,6 +68,12 @@ SHARD_ARRAYS = {
     "pair_hard_negative": ("bool", "[P]"),
 }
 
+
+# Arrays a shard of either version may hold; readers of shards without them assume defaults.
+OPTIONAL_ARRAYS = {
+    # each view's declared sensor noise (depth_rel_sigma, bearing_sigma_deg), NaN: none declared
+    "view_noise": ("float32", "[V x 2]"),
+}
 
 # The arrays a version-2 shard adds; T = tracks in the shard.
 SEQUENCE_ARRAYS = {
@@ -141,6 +148,12 @@ class Shard:
         offsets = self.arrays["view_offsets"]
         return slice(int(offsets[view]), int(offsets[view + 1]))
 
+    def noise(self, view: int) -> SensorNoise | None:
+        """The view's declared sensor noise, or None."""
+        if "view_noise" not in self.arrays or np.isnan(self.arrays["view_noise"][view, 0]):
+            return None
+        return SensorNoise(*map(float, self.arrays["view_noise"][view]))
+
     def graph(self, view: int) -> ObservationGraph:
         a, rows = self.arrays, self.view_slice(view)
         return ObservationGraph(
@@ -148,6 +161,7 @@ class Shard:
             a["features"][rows].astype(np.float32),
             a["class_ids"][rows],
             a["confidences"][rows],
+            noise=self.noise(view),
         )
 
     def pair(self, k: int) -> PairRecord:
@@ -202,8 +216,22 @@ class Shard:
             raise DatasetError(f"{name}: pair_views index a view that does not exist")
         if not np.isfinite(a["positions"]).all():
             raise DatasetError(f"{name}: positions contain NaN or infinity")
+        if "view_noise" in a:
+            self._validate_noise(name, views)
         if version == SEQUENCE_FORMAT_VERSION:
             self._validate_tracks(name, views, pairs)
+
+    def _validate_noise(self, name: str, views: int) -> None:
+        noise = self.arrays["view_noise"]
+        if noise.dtype != np.float32 or noise.shape != (views, 2):
+            raise DatasetError(
+                f"{name}: array 'view_noise' is {noise.dtype} {noise.shape}, "
+                f"expected float32 {(views, 2)}"
+            )
+        for view in np.flatnonzero(~np.isnan(noise[:, 0])).tolist():
+            problem = SensorNoise(*map(float, noise[view])).problem()
+            if problem:
+                raise DatasetError(f"{name}: view {view}: {problem}")
 
     def _validate_tracks(self, name: str, views: int, pairs: int) -> None:
         a = self.arrays
@@ -374,7 +402,7 @@ class DatasetWriter:
     def add_shard(self, split: str, arrays: dict[str, np.ndarray], **info) -> None:
         index = len(self.meta["splits"][split]["shards"])
         name = f"{split}/shard-{index:05d}.npz"
-        dtypes = SHARD_ARRAYS | SEQUENCE_ARRAYS
+        dtypes = SHARD_ARRAYS | SEQUENCE_ARRAYS | OPTIONAL_ARRAYS
         arrays = {k: np.asarray(v, dtype=dtypes[k][0]) for k, v in arrays.items()}
         Shard(arrays).validate(name, self.meta["feature_dim"], self.meta["version"])
         (self.staging / split).mkdir(exist_ok=True)

@@ -48,6 +48,7 @@ from scipy.optimize import linear_sum_assignment, minimize
 
 from nope import geometry
 from nope import geometry_kernels as kernels
+from nope.sensor_noise import SensorNoise, with_noise
 
 default_conf: dict[str, Any] = {
     "candidates_per_node": 3,  # each ego node proposes its best-scored mate nodes
@@ -132,12 +133,14 @@ def geometric_matches(
     ransac_conf: dict[str, Any] | None = None,
     *,
     decided: bool = True,
+    noise: tuple[SensorNoise | None, SensorNoise | None] = (None, None),
 ) -> GeometricMatches:
     """Verified matches, overlap and pose from positions [N x 3], [M x 3] and probs [N x M].
 
     decided=False stops before the overlap rule (step 4): the matches and the evidence for
-    it, with overlap False, so that a sweep can try many rules on one search (`decide`)."""
-    found = _find(ego_positions, mate_positions, probs, conf, ransac_conf)
+    it, with overlap False, so that a sweep can try many rules on one search (`decide`).
+    noise: the (ego's, mate's) declared sensor noise, each in place of ransac_conf's."""
+    found = _find(ego_positions, mate_positions, probs, conf, ransac_conf, noise)
     return decide(found, conf) if decided else found
 
 
@@ -155,7 +158,7 @@ def decide(found: GeometricMatches, conf: dict[str, Any] | None = None) -> Geome
     return replace(found, matches=empty, scores=np.zeros(0, np.float32), overlap=False)
 
 
-def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricMatches:
+def _find(ego_positions, mate_positions, probs, conf, ransac_conf, noise) -> GeometricMatches:
     """Steps 1 to 3, with the evidence for step 4 but no decision yet (overlap False)."""
     c = {**default_conf, **(conf or {})}
     ego = np.ascontiguousarray(np.reshape(ego_positions, (-1, 3)), np.float64)
@@ -169,7 +172,10 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf) -> GeometricM
         return nothing
     rows, cols = kernels.candidates(probs, int(c["candidates_per_node"]), float(c["min_score"]))
     rc = {**geometry.default_conf, **(ransac_conf or {})}
-    noise = geometry.PointNoise.of(ego, rc), geometry.PointNoise.of(mate, rc)  # every pose's
+    noise = (  # every pose's, each side under its own sensor's noise
+        geometry.PointNoise.of(ego, with_noise(rc, noise[0])),
+        geometry.PointNoise.of(mate, with_noise(rc, noise[1])),
+    )
     ransac = {"hypothesis_pool": c["hypothesis_pool"], "min_inliers": 2, **(ransac_conf or {})}
     estimates = geometry.ransac_poses(
         mate[cols], ego[rows], probs[rows, cols], nodes=(rows, cols), count=c["alternatives"],

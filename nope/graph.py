@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
+from nope.sensor_noise import SensorNoise
+
 FEATURE_DIM = 384  # width of DINOv2 ViT-S/14, which the appearance model stands in for
 
 
@@ -76,6 +78,7 @@ class ObservationGraph:
     class_ids   [N] int64
     confidences [N] float32 in [0, 1]
     edges       [E x 2] int64 with i < j; Delaunay of the positions unless given
+    noise       the sensor's declared position noise (nope.sensor_noise), or None
     """
 
     def __init__(
@@ -85,6 +88,7 @@ class ObservationGraph:
         class_ids: np.ndarray,
         confidences: np.ndarray,
         edges: np.ndarray | None = None,
+        noise: SensorNoise | None = None,
     ):
         self.positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
         n = len(self.positions)
@@ -103,6 +107,7 @@ class ObservationGraph:
             if len(edges) and (edges.min() < 0 or edges.max() >= n):
                 raise ValueError(f"edge index out of range for {n} nodes")
         self._edges = edges
+        self.noise = noise
 
     @classmethod
     def from_checked(
@@ -112,6 +117,7 @@ class ObservationGraph:
         class_ids: np.ndarray,
         confidences: np.ndarray,
         edges: np.ndarray | None = None,
+        noise: SensorNoise | None = None,
     ) -> ObservationGraph:
         """The graph of arrays that already are what __init__ makes of its inputs (C-ordered
         float32 [N x 3] and [N x D], int64 [N], float32 [N], edges None or int64 [E x 2] in
@@ -120,7 +126,7 @@ class ObservationGraph:
         graph = cls.__new__(cls)
         graph.positions, graph.features = positions, features
         graph.class_ids, graph.confidences = class_ids, confidences
-        graph._edges = edges
+        graph._edges, graph.noise = edges, noise
         return graph
 
     @property
@@ -159,7 +165,11 @@ class ObservationGraph:
         """The graph on the nodes `keep` (indices), with its edges rebuilt."""
         keep = np.asarray(keep, dtype=np.int64)
         return ObservationGraph(
-            self.positions[keep], self.features[keep], self.class_ids[keep], self.confidences[keep]
+            self.positions[keep],
+            self.features[keep],
+            self.class_ids[keep],
+            self.confidences[keep],
+            noise=self.noise,
         )
 
     @classmethod

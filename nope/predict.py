@@ -32,7 +32,9 @@ import torch
 from torch import Tensor
 
 from nope import geomatch, geometry, matching
+from nope.batch import declared_noise
 from nope.model import NOPE
+from nope.sensor_noise import with_noise
 
 
 @dataclass
@@ -167,7 +169,8 @@ def match_geometrically(
             pair = ego_p[k], mate_p[k], probs[k]
         else:
             pair = ego_p[k, rows], mate_p[k, cols], probs[k][np.ix_(rows, cols)]
-        found = geomatch.geometric_matches(*pair, model.conf.geomatch, ransac_conf)
+        noise = declared_noise(data, "ego", k), declared_noise(data, "mate", k)
+        found = geomatch.geometric_matches(*pair, model.conf.geomatch, ransac_conf, noise=noise)
         nodes = np.stack([rows[found.matches[:, 0]], cols[found.matches[:, 1]]], 1)
         every_match = np.ones(len(found.matches), bool)  # the matcher kept its inliers only
         estimate = geometry.RansacResult(found.pose, every_match, found.overlap, found.num_inliers)
@@ -184,11 +187,21 @@ def _ransac_on_matches(
     for k, pair in enumerate(matched):
         if pair.overlap:
             src, dst = mate_p[k, pair.matches[:, 1]], ego_p[k, pair.matches[:, 0]]
-            est = geometry.ransac_pose(src, dst, pair.scores, **(ransac_conf or {}))
+            rc = {**geometry.default_conf, **(ransac_conf or {})}
+            noise = (  # (the mate's, the ego's), each under its own sensor's noise
+                geometry.PointNoise.of(src, with_noise(rc, declared_noise(data, "mate", k))),
+                geometry.PointNoise.of(dst, with_noise(rc, declared_noise(data, "ego", k))),
+            )
+            est = geometry.ransac_poses(src, dst, pair.scores, count=1, noise=noise, **rc)
+            est = est[0] if est else _no_pose(len(src))
         else:
-            est = geometry.RansacResult(geometry.IDENTITY_POSE.copy(), np.zeros(0, bool), False, 0)
+            est = _no_pose(0)
         estimates.append(est)
     return estimates
+
+
+def _no_pose(matches: int) -> geometry.RansacResult:
+    return geometry.RansacResult(geometry.IDENTITY_POSE.copy(), np.zeros(matches, bool), False, 0)
 
 
 def _learned_poses(model: NOPE, h: Tensor, g: dict[str, Tensor], run: np.ndarray) -> np.ndarray:

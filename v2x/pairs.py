@@ -18,6 +18,7 @@ import numpy as np
 
 from nope.dataset import DatasetWriter
 from nope.pose import relative_pose
+from nope.sensor_noise import SensorNoise
 from v2x.world import DatasetConfig, Observation, World
 from v2x.world.sensor import Detections
 
@@ -145,6 +146,11 @@ def _pick(
     return [(*candidates[k], overlap, hard) for k in sorted(chosen.tolist())]
 
 
+def _noise_row(noise: SensorNoise | None) -> tuple[float, float]:
+    """A view's row of the shard's view_noise: NaN when it declares nothing."""
+    return (np.nan, np.nan) if noise is None else (noise.depth_rel_sigma, noise.bearing_sigma_deg)
+
+
 def shard_arrays(views: list[Observation], pairs: list) -> dict[str, np.ndarray]:
     sizes = [v.graph.num_nodes for v in views]
     dim = views[0].graph.feature_dim if views else 0
@@ -159,6 +165,7 @@ def shard_arrays(views: list[Observation], pairs: list) -> dict[str, np.ndarray]
         "view_pose": np.array([v.pose for v in views]).reshape(-1, 7),
         "view_vehicle": np.array([v.vehicle for v in views]),
         "view_step": np.array([v.step for v in views]),
+        "view_noise": np.array([_noise_row(v.graph.noise) for v in views]).reshape(-1, 2),
         "positions": nodes(lambda v: v.graph.positions, 3),
         "features": nodes(lambda v: v.graph.features, dim),
         "class_ids": nodes(lambda v: v.graph.class_ids, None),

@@ -33,6 +33,7 @@ from nope import geometry
 from nope.geometry import PointNoise
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry, pose_from_se2, se2_from_pose
+from nope.sensor_noise import with_noise
 from nope.tracking.config import TrackerConfig
 from nope.tracking.fixes import Fix, fix_covariance
 from nope.tracking.gating import gate_correspondences
@@ -91,8 +92,8 @@ def matcher_fix(
         ego_points,
         mate_points,
         se2_from_pose(prediction.pose),
-        PointNoise.of(ego_points, noise_conf),
-        PointNoise.of(mate_points, noise_conf),
+        PointNoise.of(ego_points, with_noise(noise_conf, ego.noise)),
+        PointNoise.of(mate_points, with_noise(noise_conf, mate.noise)),
     )
     return Fix.from_pose(prediction.pose, covariance, prediction.num_inliers)
 
@@ -108,8 +109,8 @@ def guided_overlap(
     """Does a correspondence the prior allows have a match probability of min_probability?"""
     if match_probs is None or not match_probs.size:
         return False
-    ego_noise = PointNoise.of(ego.positions, noise_conf)
-    mate_noise = PointNoise.of(mate.positions, noise_conf)
+    ego_noise = PointNoise.of(ego.positions, with_noise(noise_conf, ego.noise))
+    mate_noise = PointNoise.of(mate.positions, with_noise(noise_conf, mate.noise))
     allowed = gate_correspondences(
         ego.positions, mate.positions, prior[0], prior[1], ego_noise, mate_noise
     )

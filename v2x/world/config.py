@@ -52,6 +52,39 @@ class OdometryConfig:
 
 
 @dataclass
+class SensorRandomizationConfig:
+    """Domain randomization of the connected vehicles' sensors (v2x.world.sensor_profiles).
+
+    When enabled, each connected vehicle of a town draws its true depth and bearing error,
+    false-positive rate and extra miss probability once, uniformly within these ranges, in
+    place of the world's fixed values. The default ranges span what monocular detectors
+    on cars show, from a well-calibrated stereo-like depth (2 %) to a poor one (15 %).
+    """
+
+    enabled: bool = False
+    depth_rel_sigma_min: float = 0.02
+    depth_rel_sigma_max: float = 0.15
+    bearing_sigma_deg_min: float = 0.1
+    bearing_sigma_deg_max: float = 1.0
+    false_positives_min: float = 0.0  # per frame (Poisson mean)
+    false_positives_max: float = 3.0
+    extra_miss_min: float = 0.0  # added to every miss probability
+    extra_miss_max: float = 0.2
+
+    def validate(self) -> None:
+        for name in ("depth_rel_sigma", "bearing_sigma_deg", "false_positives", "extra_miss"):
+            lo, hi = getattr(self, f"{name}_min"), getattr(self, f"{name}_max")
+            _check(f"sensor_randomization.{name}_min", lo >= 0, "must be >= 0")
+            _check(f"sensor_randomization.{name}_max", hi >= lo, f"must be >= {name}_min")
+        _check("sensor_randomization.extra_miss_max", self.extra_miss_max <= 1, "must be <= 1")
+        _check(
+            "sensor_randomization.depth_rel_sigma_min",
+            self.depth_rel_sigma_min > 0 and self.bearing_sigma_deg_min > 0,
+            "depth and bearing errors must be > 0",
+        )
+
+
+@dataclass
 class WorldConfig:
     # where the roads and road users come from: "builtin" (the town and traffic below), or
     # Eclipse SUMO: "sumo:NAME" (a shipped scenario) or "sumo:PATH.sumocfg" (v2x.world.sumo_*)
@@ -93,6 +126,15 @@ class WorldConfig:
     # depth (monocular-network-like)
     depth_rel_sigma: float = 0.05  # range error, fraction of range (along the ray)
     bearing_sigma_deg: float = 0.3  # angular error across the ray
+    extra_miss: float = 0.0  # added to every miss probability (a weaker detector)
+    # what each sender declares of its sensor in its packets (nope.sensor_noise)
+    declare_noise: bool = True  # False: packets say nothing, receivers assume their defaults
+    declared_depth_rel_sigma: float = 0.0  # 0: the sensor's true depth error; else this value
+    declared_bearing_sigma_deg: float = 0.0  # 0: the true bearing error; else this value
+    # each connected vehicle's own sensor, drawn per town (off: all have the values above)
+    sensor_randomization: SensorRandomizationConfig = field(
+        default_factory=SensorRandomizationConfig
+    )
     # appearance (stands in for a DINOv2 ViT-S/14 feature)
     feature_dim: int = 384
     appearance_noise: float = 0.35  # feature noise of a close, unoccluded view
@@ -105,6 +147,7 @@ class WorldConfig:
 
     def validate(self) -> None:
         self.odometry.validate()
+        self.sensor_randomization.validate()
         _check(
             "backend",
             self.backend == "builtin" or self.backend.startswith("sumo:"),
@@ -136,6 +179,8 @@ class WorldConfig:
             "false_positives_per_frame",
             "depth_rel_sigma",
             "bearing_sigma_deg",
+            "declared_depth_rel_sigma",
+            "declared_bearing_sigma_deg",
             "appearance_noise",
             "appearance_noise_far",
             "appearance_noise_occluded",
@@ -149,6 +194,7 @@ class WorldConfig:
             "occlusion_hidden",
             "miss_near",
             "class_confusion",
+            "extra_miss",
         ]
         for name in positive:
             _check(name, getattr(self, name) > 0, "must be > 0")
@@ -156,6 +202,11 @@ class WorldConfig:
             _check(name, getattr(self, name) >= 0, "must be >= 0")
         for name in fractions:
             _check(name, 0 <= getattr(self, name) <= 1, "must be within [0, 1]")
+        for name, most in (("declared_depth_rel_sigma", 1.0), ("declared_bearing_sigma_deg", 10.0)):
+            value = getattr(self, name)
+            _check(
+                name, value == 0 or 1e-3 <= value <= most, f"must be 0 or within [0.001, {most}]"
+            )
         _check("block_max_m", self.block_max_m >= self.block_min_m, "must be >= block_min_m")
         _check("block_min_m", self.block_min_m >= 20, "must be >= 20 (room for a building)")
         _check("hfov_deg", self.hfov_deg < 170, "must be < 170 for a pinhole camera")

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from v2x.world.config import WorldConfig
+from v2x.world.sensor_profiles import SensorProfile, fixed_profile
 from v2x.world.town import CLASSES, CONFUSABLE, GROUPS_PER_CLASS, Objects, group_offset
 
 OCCLUSION_SAMPLES = 5  # per box side: a 5 x 5 grid estimates the hidden fraction
@@ -220,13 +221,17 @@ def detect(
     camera: Camera,
     config: WorldConfig,
     rng: np.random.Generator,
+    profile: SensorProfile | None = None,
 ) -> Detections:
-    """Apply misses, false positives, class confusion and depth error to the seen objects."""
+    """Apply misses, false positives, class confusion and depth error to the seen objects;
+    `profile` is the vehicle's own sensor (default: the configuration's fixed values)."""
+    profile = fixed_profile(config) if profile is None else profile
     centres = world_to_vehicle(objects.centres[index], vehicle_xy, vehicle_yaw)
     ray = centres - [0, 0, camera.mount_height]
     distance = np.linalg.norm(ray, axis=1)
     reach = distance / config.max_range_m
     miss = config.miss_near + config.miss_far * reach**2 + config.miss_occluded * occlusion
+    miss = miss + profile.extra_miss
     hit = rng.random(len(index)) >= miss
     index, occlusion, boxes, centres, reach = (
         a[hit] for a in (index, occlusion, boxes, centres, reach)
@@ -241,7 +246,7 @@ def detect(
     relative_yaw = objects.yaws[index] - vehicle_yaw - bearing
 
     # false positives: clutter somewhere in the frustum, usually with low confidence
-    fp = int(rng.poisson(config.false_positives_per_frame))
+    fp = int(rng.poisson(profile.false_positives_per_frame))
     half_fov = np.radians(config.hfov_deg) / 2
     fp_bearing = rng.uniform(-0.9 * half_fov, 0.9 * half_fov, fp)
     fp_range = rng.uniform(5.0, config.max_range_m, fp)
@@ -262,7 +267,7 @@ def detect(
         classes=np.concatenate([classes, fp_classes]).astype(np.int64),
         groups=np.concatenate([objects.groups[index], fp_groups]).astype(np.int64),
         true_positions=true_positions,
-        positions=noisy_positions(true_positions, camera.mount_height, config, rng),
+        positions=noisy_positions(true_positions, camera.mount_height, profile, rng),
         confidences=np.concatenate([confidence, rng.uniform(0.2, 0.65, fp)]),
         occlusion=np.concatenate([occlusion, np.zeros(fp)]),
         relative_yaw=np.concatenate([relative_yaw, rng.uniform(-np.pi, np.pi, fp)]),
@@ -271,15 +276,15 @@ def detect(
 
 
 def noisy_positions(
-    points: np.ndarray, mount_height: float, config: WorldConfig, rng: np.random.Generator
+    points: np.ndarray, mount_height: float, profile: SensorProfile, rng: np.random.Generator
 ) -> np.ndarray:
     """Monocular depth error: mostly along the viewing ray, growing with range."""
     ray = points - [0, 0, mount_height]
     distance = np.linalg.norm(ray, axis=1)
     azimuth = np.arctan2(ray[:, 1], ray[:, 0])
     elevation = np.arcsin(np.clip(ray[:, 2] / np.maximum(distance, 1e-9), -1, 1))
-    sigma_b = np.radians(config.bearing_sigma_deg)
-    distance = np.maximum(distance * (1 + rng.normal(0, config.depth_rel_sigma, len(points))), 0.5)
+    sigma_b = np.radians(profile.bearing_sigma_deg)
+    distance = np.maximum(distance * (1 + rng.normal(0, profile.depth_rel_sigma, len(points))), 0.5)
     azimuth = azimuth + rng.normal(0, sigma_b, len(points))
     elevation = elevation + rng.normal(0, sigma_b, len(points))
     direction = np.stack(

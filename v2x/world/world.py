@@ -23,6 +23,7 @@ from v2x.world.appearance import Encoder, LatentAppearance, ViewedObjects
 from v2x.world.config import WorldConfig
 from v2x.world.odometry import Odometers
 from v2x.world.sensor import Camera, Detections, detect, visible_objects
+from v2x.world.sensor_profiles import declared_noise, sensor_profiles
 from v2x.world.sumo_scenario import is_sumo, load
 from v2x.world.sumo_town import SumoTown
 from v2x.world.sumo_traffic import SumoTraffic
@@ -73,6 +74,7 @@ class World:
             self.traffic = Traffic(self.town, self.config, rng, first_id=len(self.town.static))
             total = len(self.town.static) + len(self.traffic.ids)
         self.camera = Camera.from_config(self.config)
+        self.sensors = sensor_profiles(self.config, seed)  # each connected vehicle's own
         self.encoder = encoder or LatentAppearance(
             self.config.feature_dim,
             seed,
@@ -189,7 +191,10 @@ class World:
             self.town.buildings,
             exclude_id=self.vehicle_object_id(vehicle),
         )
-        found = detect(objects, index, occlusion, boxes, xy, yaw, self.camera, self.config, rng)
+        found = detect(
+            objects, index, occlusion, boxes, xy, yaw, self.camera, self.config, rng,
+            self.sensors[vehicle],
+        )  # fmt: skip
         ranges = np.linalg.norm(found.positions, axis=1)
         return found.reordered(np.lexsort((np.arange(len(ranges)), ranges)))
 
@@ -208,7 +213,10 @@ class World:
             found.occlusion,
         )
         features = self.encoder.encode(view, rng)
-        graph = ObservationGraph(found.positions, features, found.classes, found.confidences)
+        declared = declared_noise(self.config, self.sensors[vehicle])
+        graph = ObservationGraph(
+            found.positions, features, found.classes, found.confidences, noise=declared
+        )
         return Observation(
             vehicle,
             self.step_index,
