@@ -29,6 +29,7 @@ from codec import (
 from codec.envelope import Signer
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry
+from nope.sensor_noise import SensorNoise
 from v2x.identity import issue
 
 # --- a decoder written from docs/wire-format.md alone (no codec import) ---------------------
@@ -37,6 +38,8 @@ DOC_HEADER = "<4sBHIIQBHHHI"  # the header table of the page
 DOC_QUANTIZERS = {1: "float32", 2: "float16", 3: "int8", 4: "int4", 5: "sign", 6: "pca", 7: "pq"}
 DOC_ODOMETRY = "<II9f"  # section 4.3: reference_step, step, x, y, yaw, covariance upper triangle
 DOC_ODOMETRY_FLAG = 0x0004
+DOC_NOISE = "<ee"  # section 4.4: depth_rel_sigma, bearing_sigma_deg
+DOC_NOISE_FLAG = 0x0008
 DOC_CORRELATION_TOLERANCE = 2.0**-20
 
 
@@ -116,6 +119,7 @@ def doc_decode(data: bytes, codebooks: dict | None = None) -> dict:
         features = features / np.where(norms > 0, norms, 1)
     dropped = bool(flags & 0x0002)
     assert ("odo" in body) == bool(flags & DOC_ODOMETRY_FLAG)
+    assert ("noise" in body) == bool(flags & DOC_NOISE_FLAG)
     return {
         "sender": sender,
         "seq": seq,
@@ -128,6 +132,8 @@ def doc_decode(data: bytes, codebooks: dict | None = None) -> dict:
         "original": body["n0"] if dropped else n,
         "edges": array("edges") if flags & 0x0001 else None,
         "odometry": doc_odometry(body["odo"]) if flags & DOC_ODOMETRY_FLAG else None,
+        "noise": struct.unpack(DOC_NOISE, body["noise"]) if flags & DOC_NOISE_FLAG else None,
+        "keys": list(body),
     }
 
 
@@ -168,6 +174,22 @@ def test_independent_decoder_reads_dropped_nodes_and_edges() -> None:
     np.testing.assert_array_equal(ours["node_index"], theirs.node_index)
     np.testing.assert_allclose(ours["positions"], graph.positions[ours["node_index"]], atol=0.0051)
     np.testing.assert_array_equal(ours["edges"], theirs.graph.edges)
+
+
+def test_independent_decoder_reads_the_declared_noise() -> None:
+    graph = graph_for_test(4)
+    graph.noise = SensorNoise(0.1, 0.5)
+    data = encode(graph, budget=1200, odometry=odometry_for_test(2))
+    ours, theirs = doc_decode(data), decode(data)
+    assert struct.unpack_from("<H", data, 5)[0] & DOC_NOISE_FLAG
+    assert 0 < len(ours["node_index"]) < 30  # nodes dropped, the record stayed, last
+    assert ours["keys"][-2:] == ["odo", "noise"]
+    assert ours["noise"] == (np.float16(0.1), np.float16(0.5))
+    assert (theirs.graph.noise.depth_rel_sigma, theirs.graph.noise.bearing_sigma_deg) == ours["noise"]
+    declared = encode(graph, quantizer="int8")
+    assert len(declared) == encoded_size(graph, "int8")
+    graph.noise = None
+    assert len(declared) - len(encode(graph, quantizer="int8")) == 12  # the page's cost
 
 
 def test_header_byte_offsets_match_the_page() -> None:

@@ -118,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
         "covariance ellipses, the single-frame poses, the error over time) instead of a pair",
     )
     p.add_argument(
+        "--trust-declared-noise",
+        action="store_true",
+        help="the egos assume the sensor noise teammates declare, without estimating it "
+        "from verified matches (docs/sensors.md)",
+    )
+    p.add_argument(
         "--team",
         action="store_true",
         help="draw a team frame from above: every teammate's true pose and team estimate, "
@@ -244,6 +250,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         help="alternative poses of the ego's geometric matcher (default: the model's, 5 for "
         "the shipped one); 1 runs about twice as fast",
+    )
+    p.add_argument(
+        "--trust-declared-noise",
+        action="store_true",
+        help="the egos assume the sensor noise teammates declare, without estimating it "
+        "from verified matches (docs/sensors.md)",
     )
     p.add_argument(
         "--team",

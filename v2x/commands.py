@@ -474,6 +474,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         checkpoint=args.checkpoint,
         alternatives=args.alternatives,
         team=args.team,
+        estimate_noise=not args.trust_declared_noise,
         team_pairs=args.team_pairs,
         connect=args.connect or [],
         run=args.run_id,

@@ -41,6 +41,7 @@ its own pairs leave in each batch, and logs a "team" event per step.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import queue
@@ -57,7 +58,9 @@ from codec.envelope import Rejected
 from codec.principals import ego_name
 from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
+from nope.noise_estimate import NoiseEstimates, residual_samples
 from nope.pose import relative_pose
+from nope.sensor_noise import SensorNoise
 from nope.team import TeamConfig
 from v2x.ego_team import EgoTeam, TeamJob
 from v2x.ego_tracking import EgoTracking
@@ -104,6 +107,9 @@ class EgoConfig:
     # The team layer (v2x.ego_team): TeamConfig overrides, e.g. {"pairs_per_frame": 24};
     # None runs without it.
     team: dict[str, Any] | None = None
+    # Estimate each teammate's sensor noise from verified matches (nope.noise_estimate) and
+    # assume it where it disagrees with the declaration; False: trust what packets declare.
+    estimate_noise: bool = True
     # Niceness of the inference worker: the vehicles and the channel must keep real time,
     # while inference is the elastic load (it skips the pairs it has no time for), so on a
     # busy machine the worker yields the cores to them.
@@ -202,6 +208,8 @@ class Ego:
         self.pair_cost_s = worker.pair_s
         self.stats = EgoStats()
         self.clock: RunClock | None = None
+        self.noise = NoiseEstimates() if config.estimate_noise else None
+        self.assumed_noise: dict[int, SensorNoise | None] = {}  # the last one logged, per mate
 
     # -- Zenoh threads: keep them short, the loop does the work
 
@@ -393,9 +401,28 @@ class Ego:
         older = self.waiting.get(mate)
         if older is not None:
             self.skip("superseded", mate, older.step)
+        if self.noise is not None:
+            self.assume_noise(mate, step, packet.graph)
         self.waiting[mate] = Waiting(t, mate, step, packet)
         if self.team is not None and mate not in self.tracking.left:  # as for its tracks
             self.team.packet(mate, step, packet)
+
+    def assume_noise(self, mate: int, step: int, graph: ObservationGraph) -> None:
+        """Put the noise the ego assumes for the teammate's sensor on its graph: the declared
+        one while the estimate agrees with it, else the estimate (logged when it changes)."""
+        declared = graph.noise
+        graph.noise = self.noise.effective(mate, declared)
+        if graph.noise != self.assumed_noise.get(mate, declared):
+            self.log.event(
+                "noise",
+                ego=self.config.vehicle,
+                mate=mate,
+                step=step,
+                declared=None if declared is None else dataclasses.asdict(declared),
+                assumed=None if graph.noise is None else dataclasses.asdict(graph.noise),
+                samples=self.noise.by_teammate[mate].num_samples,
+            )
+        self.assumed_noise[mate] = graph.noise
 
     def skip(self, reason: str, mate: int, step: int) -> None:
         self.stats.skipped[reason] = self.stats.skipped.get(reason, 0) + 1
@@ -494,6 +521,11 @@ class Ego:
         self.stats.counts.fp += counts.fp
         self.stats.counts.fn += counts.fn
         overlap = prediction.overlap
+        if self.noise is not None and overlap and prediction.pose_source == "geometric":
+            mate_points = w.packet.graph.positions[prediction.matches[:, 1]]
+            ego_points = ego_graph.positions[prediction.matches[:, 0]]
+            samples = residual_samples(ego_points, mate_points, prediction.pose, ego_graph.noise)
+            self.noise.add(w.mate, samples)
         self.stats.pairs += 1
         self.stats.overlap_correct += overlap == truth.overlap
         assert self.clock is not None

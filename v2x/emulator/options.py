@@ -28,6 +28,7 @@ class EmulateOptions:
     checkpoint: str | None = None
     alternatives: int | None = None  # the ego matcher's alternative poses; None: the model's
     team: bool = False  # the egos run the team layer (v2x.ego_team)
+    estimate_noise: bool = True  # the egos estimate teammates' sensor noise (v2x.ego)
     team_pairs: int | None = None  # its teammate pairs per frame; None: TeamConfig's
     connect: list[str] = field(default_factory=list)  # empty: start an embedded router
     run: str | None = None  # run id; random when None

@@ -195,6 +195,8 @@ class Report:
         self.errors: list[dict[str, Any]] = []  # logged by the processes themselves
         self.tracking = TrackingFold()  # the "tracking" section (v2x.emulator.track_report)
         self.team_layer = TeamFold()  # the "team" section (v2x.emulator.team_report)
+        # (ego, teammate) -> the sensor noise the ego assumed last, from "noise" events
+        self.assumed_noise: dict[str, dict[str, Any]] = {}
         self.security = SecurityFold(options.insecure)
         self.world_digests: dict[int, dict[str, str]] = defaultdict(dict)  # step -> proc
 
@@ -249,6 +251,10 @@ class Report:
             self.world_digests[int(e["step"])][proc] = str(e["digest"])
         elif kind == "pair":
             self._pair(e)
+        elif kind == "noise":
+            self.assumed_noise[f"{e['ego']}<-{e['mate']}"] = {
+                key: e.get(key) for key in ("step", "declared", "assumed", "samples")
+            }
         elif kind == "pair_skipped":
             self.skipped_pairs[e["reason"]] += 1
             self._ego(e["ego"])["skipped_pairs"] += 1
@@ -463,6 +469,7 @@ class Report:
                 "drop_policy": o.drop_policy,
                 "checkpoint": o.checkpoint,
                 "alternatives": o.alternatives,
+                "estimate_noise": o.estimate_noise,
                 "connect": o.connect,
                 "interrupted": interrupted,
                 "team": sorted(self.team, key=vehicle_order),
@@ -501,6 +508,7 @@ class Report:
             },
             "tracking": self.tracking.build(),
             "team": self.team_layer.build(),
+            "noise": dict(sorted(self.assumed_noise.items())),
             "security": self.security.build(),
             "world": {"backend": o.world or "builtin", **world_agreement(self.world_digests)},
             "vehicles": vehicles,

@@ -1,0 +1,194 @@
+"""A teammate's effective sensor noise, estimated online from the matches the ego verified.
+
+A declaration can be absent, or wrong: a depth network's specification says 5 % while, in
+this scene, its error is 10 %. The matcher then rejects true matches whose residuals are
+larger than the declaration allows. But every verified match is a measurement of the
+error: under the fitted pose, its residual d = R s + t - e has covariance
+C_ego + R C_mate R^T (nope.geometry). Split along the mate's viewing ray v = R u and across
+it, the mate's share of the variance is (sigma_d r)^2 along and (sigma_b r)^2 across (r its
+range), the ego's own share is known. So each match gives
+one chi-square(1) sample of the depth error and two of the bearing error, up to the unknown
+sigma.
+
+The scale is robust: sigma is the value at which the median of the normalized squared
+residuals equals chi-square(1)'s median, 0.455. Look-alikes that slip through as matches
+have residuals far out in the tail, and a median ignores them (up to half of the samples).
+The residuals come from matches the gate admitted under the noise assumed then, so a too
+small assumption truncates them and biases the first estimate low; using the estimate
+widens the gate, and the loop settles near the true value (tests/test_sensor_noise.py).
+
+The ego keeps one `NoiseEstimator` per teammate (`NoiseEstimates`) and, once it has
+`min_samples`, uses the estimate in place of the declaration when they differ by more than
+the tolerances (a declaration within them is kept, so that it does not jitter).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from nope import geometry
+from nope.pose import quaternion_to_matrix
+from nope.sensor_noise import (
+    BEARING_SIGMA_DEG_RANGE,
+    DEPTH_REL_SIGMA_RANGE,
+    SensorNoise,
+    with_noise,
+)
+
+CHI2_1_MEDIAN = 0.454936  # median of chi-square with one degree of freedom
+
+default_conf = {
+    "window": 1000,  # the newest depth samples per teammate the estimate uses (~70 pairs)
+    # The estimate is used from this many depth samples on (about 20 verified pairs, 2 s of
+    # one teammate at 10 Hz): on synthetic residuals, fewer gave depth errors of 50 %
+    # when the two cameras look the same way and the ego's own depth error dominates.
+    "min_samples": 300,
+    # A declaration within these factors of the estimate is kept. The bearing is the less
+    # observable of the two (the ego's depth error leaks across the teammate's ray).
+    "depth_tolerance": 1.3,
+    "bearing_tolerance": 1.6,
+}
+
+
+@dataclass
+class ResidualSamples:
+    """One pair's verified matches as noise samples: squared residual components and the
+    variance of each that does not depend on the mate's unknown sigma."""
+
+    along: np.ndarray  # [K] squared residual along the mate's viewing ray, m^2
+    along_known: np.ndarray  # [K] its variance from the ego's noise and the floor, m^2
+    across: np.ndarray  # [2K] squared residuals across the ray (two directions), m^2
+    across_known: np.ndarray  # [2K]
+    along_range: np.ndarray  # [K] the mate point's range, m
+    across_range: np.ndarray  # [2K]
+
+
+def residual_samples(
+    ego_points: np.ndarray,
+    mate_points: np.ndarray,
+    pose: np.ndarray,
+    ego_noise: SensorNoise | None,
+    conf: dict | None = None,
+) -> ResidualSamples:
+    """Samples of matched points [K x 3] (ego frame, mate frame) under the mate pose [7];
+    ego_noise is the ego's own sensor (None: nope.geometry's default)."""
+    c = {**geometry.default_conf, **(conf or {})}
+    ego = np.asarray(ego_points, np.float64).reshape(-1, 3)
+    mate = np.asarray(mate_points, np.float64).reshape(-1, 3)
+    rotation = quaternion_to_matrix(np.asarray(pose[3:7], np.float64))
+    residual = mate @ rotation.T + np.asarray(pose[:3], np.float64) - ego  # [K x 3]
+    ranges = np.maximum(np.linalg.norm(mate, axis=1), 1e-6)
+    along_dir = (mate / ranges[:, None]) @ rotation.T  # [K x 3] v = R u
+    up = np.array([0.0, 0.0, 1.0])
+    side = np.cross(up, along_dir)
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-9)
+    lift = np.cross(along_dir, side)  # [K x 3]: v, side, lift are orthonormal
+    # The ego's own depth and bearing error, without the matcher's floor: the floor is a
+    # margin for what the model leaves out, and what it leaves out is what is estimated.
+    ego_conf = {**with_noise(c, ego_noise), "noise_floor_m": 0.0}
+    ego_cov = geometry.PointNoise.of(ego, ego_conf).covariance()  # [K x 3 x 3]
+
+    def known(direction: np.ndarray) -> np.ndarray:
+        return np.einsum("ki,kij,kj->k", direction, ego_cov, direction)
+
+    def squared(direction: np.ndarray) -> np.ndarray:
+        return np.einsum("ki,ki->k", residual, direction) ** 2
+
+    return ResidualSamples(
+        along=squared(along_dir),
+        along_known=known(along_dir),
+        across=np.concatenate([squared(side), squared(lift)]),
+        across_known=np.concatenate([known(side), known(lift)]),
+        along_range=ranges,
+        across_range=np.concatenate([ranges, ranges]),
+    )
+
+
+def robust_sigma(
+    squared: np.ndarray, known: np.ndarray, scale: np.ndarray, bounds: tuple[float, float]
+) -> float:
+    """The sigma in `bounds` at which median(squared / (known + (sigma scale)^2)) is
+    chi-square(1)'s median; squared, known and scale [K]. Bisection in log sigma: the
+    median falls as sigma grows."""
+
+    def median_at(sigma: float) -> float:
+        return float(np.median(squared / (known + (sigma * scale) ** 2)))
+
+    lo, hi = np.log(bounds[0]), np.log(bounds[1])
+    if median_at(bounds[0]) <= CHI2_1_MEDIAN:
+        return bounds[0]  # the ego's own noise and the floor explain the residuals already
+    if median_at(bounds[1]) >= CHI2_1_MEDIAN:
+        return bounds[1]
+    for _ in range(40):  # 2^-40 of the log range: far below any meaningful digit
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if median_at(float(np.exp(mid))) > CHI2_1_MEDIAN else (lo, mid)
+    return float(np.exp(0.5 * (lo + hi)))
+
+
+class NoiseEstimator:
+    """One teammate's noise estimate over its newest verified residuals."""
+
+    def __init__(self, conf: dict | None = None):
+        self.conf = {**default_conf, **(conf or {})}
+        window = int(self.conf["window"])
+        self._along: deque[tuple[float, float, float]] = deque(maxlen=window)
+        self._across: deque[tuple[float, float, float]] = deque(maxlen=2 * window)
+
+    def add(self, samples: ResidualSamples) -> None:
+        self._along.extend(zip(samples.along, samples.along_known, samples.along_range))
+        self._across.extend(zip(samples.across, samples.across_known, samples.across_range))
+
+    @property
+    def num_samples(self) -> int:
+        return len(self._along)
+
+    def estimate(self) -> SensorNoise | None:
+        """The robust estimate, or None before `min_samples` depth samples."""
+        if self.num_samples < int(self.conf["min_samples"]):
+            return None
+        along, across = np.array(self._along), np.array(self._across)
+        depth = robust_sigma(along[:, 0], along[:, 1], along[:, 2], DEPTH_REL_SIGMA_RANGE)
+        low, high = np.radians(BEARING_SIGMA_DEG_RANGE)
+        bearing = robust_sigma(across[:, 0], across[:, 1], across[:, 2], (low, high))
+        return SensorNoise(depth, float(np.degrees(bearing)))
+
+    def effective(self, declared: SensorNoise | None) -> SensorNoise | None:
+        """What the ego should assume: the declaration while it agrees with the estimate
+        (or there is none yet), else the estimate."""
+        estimate = self.estimate()
+        if estimate is None:
+            return declared
+        if declared is not None and self._agrees(declared, estimate):
+            return declared
+        return estimate
+
+    def _agrees(self, declared: SensorNoise, estimate: SensorNoise) -> bool:
+        depth = declared.depth_rel_sigma / estimate.depth_rel_sigma
+        bearing = declared.bearing_sigma_deg / estimate.bearing_sigma_deg
+        return all(
+            1 / tolerance <= ratio <= tolerance
+            for ratio, tolerance in (
+                (depth, float(self.conf["depth_tolerance"])),
+                (bearing, float(self.conf["bearing_tolerance"])),
+            )
+        )
+
+
+class NoiseEstimates:
+    """The ego's estimators, one per teammate id."""
+
+    def __init__(self, conf: dict | None = None):
+        self.conf = conf
+        self.by_teammate: dict[int, NoiseEstimator] = {}
+
+    def add(self, teammate: int, samples: ResidualSamples) -> None:
+        if teammate not in self.by_teammate:
+            self.by_teammate[teammate] = NoiseEstimator(self.conf)
+        self.by_teammate[teammate].add(samples)
+
+    def effective(self, teammate: int, declared: SensorNoise | None) -> SensorNoise | None:
+        estimator = self.by_teammate.get(teammate)
+        return declared if estimator is None else estimator.effective(declared)
