@@ -185,7 +185,8 @@ def test_independent_decoder_reads_the_declared_noise() -> None:
     assert 0 < len(ours["node_index"]) < 30  # nodes dropped, the record stayed, last
     assert ours["keys"][-2:] == ["odo", "noise"]
     assert ours["noise"] == (np.float16(0.1), np.float16(0.5))
-    assert (theirs.graph.noise.depth_rel_sigma, theirs.graph.noise.bearing_sigma_deg) == ours["noise"]
+    received = theirs.graph.noise
+    assert (received.depth_rel_sigma, received.bearing_sigma_deg) == ours["noise"]
     declared = encode(graph, quantizer="int8")
     assert len(declared) == encoded_size(graph, "int8")
     graph.noise = None
