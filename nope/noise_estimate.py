@@ -25,11 +25,13 @@ the tolerances (a declaration within them is kept, so that it does not jitter).
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Hashable
 from dataclasses import dataclass
 
 import numpy as np
 
 from nope import geometry
+from nope.graph import ObservationGraph
 from nope.pose import quaternion_to_matrix
 from nope.sensor_noise import (
     BEARING_SIGMA_DEG_RANGE,
@@ -42,10 +44,10 @@ CHI2_1_MEDIAN = 0.454936  # median of chi-square with one degree of freedom
 
 default_conf = {
     "window": 1000,  # the newest depth samples per teammate the estimate uses (~70 pairs)
-    # The estimate is used from this many depth samples on (about 20 verified pairs, 2 s of
-    # one teammate at 10 Hz): on synthetic residuals, fewer gave depth errors of 50 %
+    # The estimate is used from this many depth samples on, about 10 verified pairs: the
+    # median's sampling error then leaves sigma within about 12 % (1.17 / sqrt(n)), more
     # when the two cameras look the same way and the ego's own depth error dominates.
-    "min_samples": 300,
+    "min_samples": 100,
     # A declaration within these factors of the estimate is kept. The bearing is the less
     # observable of the two (the ego's depth error leaks across the teammate's ray).
     "depth_tolerance": 1.3,
@@ -182,13 +184,23 @@ class NoiseEstimates:
 
     def __init__(self, conf: dict | None = None):
         self.conf = conf
-        self.by_teammate: dict[int, NoiseEstimator] = {}
+        self.by_teammate: dict[Hashable, NoiseEstimator] = {}
 
-    def add(self, teammate: int, samples: ResidualSamples) -> None:
+    def add(self, teammate: Hashable, samples: ResidualSamples) -> None:
         if teammate not in self.by_teammate:
             self.by_teammate[teammate] = NoiseEstimator(self.conf)
         self.by_teammate[teammate].add(samples)
 
-    def effective(self, teammate: int, declared: SensorNoise | None) -> SensorNoise | None:
+    def learn(self, teammate: Hashable, ego: ObservationGraph, mate: ObservationGraph, prediction):
+        """Add a decided pair's matches when they are verified: the pair overlaps and its
+        pose is the geometric fit of those matches (a nope.predict.PairPrediction, or
+        anything with its matches, overlap, pose and pose_source)."""
+        if not (prediction.overlap and prediction.pose_source == "geometric"):
+            return
+        matches = np.asarray(prediction.matches)
+        ego_points, mate_points = ego.positions[matches[:, 0]], mate.positions[matches[:, 1]]
+        self.add(teammate, residual_samples(ego_points, mate_points, prediction.pose, ego.noise))
+
+    def effective(self, teammate: Hashable, declared: SensorNoise | None) -> SensorNoise | None:
         estimator = self.by_teammate.get(teammate)
         return declared if estimator is None else estimator.effective(declared)

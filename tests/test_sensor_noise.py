@@ -228,10 +228,10 @@ def test_look_alikes_move_the_estimate_little():
 def test_a_declaration_is_kept_while_the_estimate_agrees_and_replaced_when_it_does_not():
     estimator = NoiseEstimator()
     declared = SensorNoise(0.05, 0.3)
-    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 19, seed=2):
+    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 6, seed=2):
         estimator.add(residual_samples(ego, mate, pose, SensorNoise(0.05, 0.3)))
-    assert estimator.effective(declared) is declared  # too few samples yet (285)
-    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 2, seed=3):
+    assert estimator.effective(declared) is declared  # too few samples yet (90)
+    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 4, seed=3):
         estimator.add(residual_samples(ego, mate, pose, SensorNoise(0.05, 0.3)))
     assumed = estimator.effective(declared)
     assert assumed != declared and assumed.depth_rel_sigma > 0.08

@@ -38,6 +38,7 @@ BENCHMARKS = {
     "multihost": "bench.multihost",
     "sumo": "bench.sumo_worlds",
     "team": "bench.team",
+    "robustness": "bench.robustness",
 }
 
 

@@ -58,7 +58,7 @@ from codec.envelope import Rejected
 from codec.principals import ego_name
 from nope.graph import ObservationGraph
 from nope.metrics import MatchCounts
-from nope.noise_estimate import NoiseEstimates, residual_samples
+from nope.noise_estimate import NoiseEstimates
 from nope.pose import relative_pose
 from nope.sensor_noise import SensorNoise
 from nope.team import TeamConfig
@@ -521,11 +521,8 @@ class Ego:
         self.stats.counts.fp += counts.fp
         self.stats.counts.fn += counts.fn
         overlap = prediction.overlap
-        if self.noise is not None and overlap and prediction.pose_source == "geometric":
-            mate_points = w.packet.graph.positions[prediction.matches[:, 1]]
-            ego_points = ego_graph.positions[prediction.matches[:, 0]]
-            samples = residual_samples(ego_points, mate_points, prediction.pose, ego_graph.noise)
-            self.noise.add(w.mate, samples)
+        if self.noise is not None:
+            self.noise.learn(w.mate, ego_graph, w.packet.graph, prediction)
         self.stats.pairs += 1
         self.stats.overlap_correct += overlap == truth.overlap
         assert self.clock is not None
