@@ -465,3 +465,56 @@ def test_the_trace_is_opt_in_follows_the_parameters_and_stays_out_of_the_state_d
     assert h.dtype == torch.float64 and torch.equal(h, h_eager)
     model.train()  # training never uses the trace
     assert model._traced() is None
+
+
+def test_the_learned_pose_overfits_a_tiny_dataset_with_varied_yaws(small_dataset):
+    """The pose network can represent varied relative poses: on 6 overlapping pairs, half
+    of them turned by more than 30 degrees, it fits every yaw to within 5 degrees. (That
+    it does not generalize beyond what it memorized is measured in docs/model.md.)"""
+    import math
+
+    from nope.dataset import Dataset
+
+    def yaw(pair) -> float:
+        return abs(math.degrees(2 * math.atan2(pair.relative_pose[6], pair.relative_pose[3])))
+
+    overlapping = [p for p in Dataset(small_dataset, "train") if p.overlap]
+    turned = [p for p in overlapping if 30 < yaw(p) < 150][:3]
+    straight = [p for p in overlapping if yaw(p) < 10][:3]
+    assert len(turned) == len(straight) == 3
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small matrices: one thread is 15x faster beside other work
+    try:
+        errors = _fit_learned_pose(turned + straight)
+    finally:
+        torch.set_num_threads(threads)
+    assert errors.max() < 5.0, errors
+
+
+def _fit_learned_pose(pairs) -> np.ndarray:
+    """Rotation errors (deg) of the pose network after fitting it to `pairs` alone."""
+    from nope.batch import collate
+    from nope.geometry import rotation_error_deg
+    from nope.losses import position_loss
+
+    torch.manual_seed(0)
+    model = NOPE()
+    data = collate(pairs, model.conf.max_nodes)
+    with torch.no_grad():  # L_low never reaches the encoder (detach_pose_input)
+        g = model.stack(data)
+        h = model.encode(g)
+    criterion = NOPELoss({"pos_weight": 0.01})  # metres^2 / 100: the rotation term counts
+    optimizer = torch.optim.Adam(model.pose.parameters(), lr=1e-3)
+    truth = data["relative_pose"]
+    for _ in range(200):
+        pose = model.regress_pose(h, g)
+        position = criterion.conf.pos_weight * position_loss(pose["pose_t"], truth[:, :3])
+        loss = (position + chordal_loss(pose["pose_q"], truth[:, 3:])).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.pose.parameters(), 5.0)
+        optimizer.step()
+    model.eval()
+    with torch.no_grad():
+        q = model.regress_pose(h, g)["pose_q"]
+    return rotation_error_deg(q.numpy(), truth[:, 3:].numpy())
