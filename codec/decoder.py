@@ -19,6 +19,7 @@ import numpy as np
 
 from codec.codebook import CODEBOOKS, AnyCodebook, PQCodebook
 from codec.encoder import dequantize_positions
+from codec.gravity import unpack_up
 from codec.odometry import unpack_odometry
 from codec.quantizers import QUANTIZER_NAMES, dequantize, layout, normalize_rows
 from codec.sensor_noise import unpack_noise
@@ -38,7 +39,7 @@ from nope.odometry import Odometry
 
 # plain ints: IntFlag ops cost ~5 us each
 EDGES, DROPPED, ODOMETRY = int(Flag.EDGES), int(Flag.DROPPED), int(Flag.ODOMETRY)
-NOISE = int(Flag.NOISE)
+NOISE, GRAVITY = int(Flag.NOISE), int(Flag.GRAVITY)
 ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
 MAX_BODY_KEYS = 16
 CONFIDENCE_TABLE = np.arange(256, dtype=np.float32) / np.float32(255)  # wire byte -> float32
@@ -163,6 +164,8 @@ def _expected_keys(quantizer: str, scalar: str | None, flags: int) -> frozenset[
         keys.add("odo")
     if flags & NOISE:
         keys.add("noise")
+    if flags & GRAVITY:
+        keys.add("up")
     return frozenset(keys)
 
 
@@ -207,7 +210,8 @@ def decode(
     when first asked for (the sender's edges are the same function of the same numbers; see
     docs/wire-format.md). With flag ODOMETRY the sender's odometry record is checked
     (docs/wire-format.md, 4.3) and returned as `Packet.odometry`; with flag NOISE the
-    declared sensor noise (4.4) as the graph's `noise`.
+    declared sensor noise (4.4) as the graph's `noise`; with flag GRAVITY the declared up
+    direction (4.5) as the graph's `up`.
     """
     if not isinstance(data, bytes | bytearray | memoryview):
         raise DecodeError(f"expected bytes, got {type(data).__name__}")
@@ -310,10 +314,15 @@ def decode(
         noise = unpack_noise(body["noise"])
         if isinstance(noise, str):  # why the record is invalid
             raise DecodeError(noise)
+    up = None
+    if flags & GRAVITY:
+        up = unpack_up(body["up"])
+        if isinstance(up, str):  # why the record is invalid
+            raise DecodeError(up)
     # Every array is already in the graph's dtype and shape, checked above; with edges=None
     # the graph builds delaunay_edges(positions) when first asked for.
     graph = ObservationGraph.from_checked(
-        dequantize_positions(pos_cm), features, class_ids, confidences, edges, noise
+        dequantize_positions(pos_cm), features, class_ids, confidences, edges, noise, up
     )
     return Packet(
         version,

@@ -17,6 +17,7 @@ import msgpack
 import numpy as np
 
 from codec.codebook import AnyCodebook, Codebook, PQCodebook
+from codec.gravity import UP_BYTES, pack_up
 from codec.odometry import ODOMETRY_BYTES, pack_odometry
 from codec.quantizers import (
     CODEBOOK_QUANTIZERS,
@@ -43,7 +44,7 @@ from nope.graph import ObservationGraph, delaunay_edges
 from nope.odometry import Odometry
 
 EDGES, DROPPED, ODOMETRY = int(Flag.EDGES), int(Flag.DROPPED), int(Flag.ODOMETRY)
-NOISE = int(Flag.NOISE)
+NOISE, GRAVITY = int(Flag.NOISE), int(Flag.GRAVITY)
 INT16_CM = 32767  # |position| <= 327.67 m travels as int16 cm, beyond that as int32 cm
 INT32_CM = 2**31 - 1
 
@@ -180,12 +181,14 @@ class _Planner:
         send_edges: bool,
         send_odometry: bool = False,
         send_noise: bool = False,
+        send_up: bool = False,
     ) -> None:
         self.nodes = nodes
         self.books = books if isinstance(books, dict) else _books(books)
         self.send_edges = send_edges
         self.send_odometry = send_odometry  # every layout then carries the "odo" record
         self.send_noise = send_noise  # ... and the "noise" record
+        self.send_up = send_up  # ... and the "up" record
         self._edges: dict[int, np.ndarray] = {}  # by kept count: Delaunay is the costly part
 
     def edges(self, n: int) -> np.ndarray:
@@ -206,7 +209,7 @@ class _Planner:
             features = (quantizer, nodes.dim, None)
         edges = len(self.edges(n)) if self.send_edges else None
         dropped_from = nodes.count if n < nodes.count else None
-        records = self.send_odometry, self.send_noise
+        records = self.send_odometry, self.send_noise, self.send_up
         return _entries(*features, n, *nodes.wide(n), dropped_from, edges, *records)
 
     def size(self, quantizer: str, n: int) -> int:
@@ -233,12 +236,13 @@ def _entries(
     edges: int | None,
     odometry: bool = False,
     noise: bool = False,
+    up: bool = False,
 ) -> tuple[Entry, ...]:
     """Body layout of n nodes: features as `scalar` ("pq": PQ codes) of `width` per node,
     with the codebook `fingerprint` (None without one), the node list when they are the
     kept ones of `dropped_from` nodes, `edges` edges when they are sent, the odometry record
-    when `odometry` and the noise record when `noise` (fixed lengths: they never depend on
-    the values)."""
+    when `odometry`, the noise record when `noise` and the up record when `up` (fixed
+    lengths: they never depend on the values)."""
     entries: list[Entry] = [
         ("pos", ("<i4" if wide_pos else "<i2", (n, 3))),
         ("cls", ("<u2" if wide_cls else "|u1", (n,))),
@@ -258,6 +262,8 @@ def _entries(
         entries.append(("odo", FixedBin(ODOMETRY_BYTES)))
     if noise:
         entries.append(("noise", FixedBin(NOISE_BYTES)))
+    if up:
+        entries.append(("up", FixedBin(UP_BYTES)))
     return tuple(entries)
 
 
@@ -382,6 +388,8 @@ def _write(
         flags |= ODOMETRY
     if "noise" in records:
         flags |= NOISE
+    if "up" in records:
+        flags |= GRAVITY
     body: dict[str, object] = {}
     for key, value in plan.entries:
         if isinstance(value, int):
@@ -434,7 +442,8 @@ def encode(
     odometry: the sender's own odometry (flag ODOMETRY, body key "odo", a fixed 50 bytes
     more); it counts in the budget and always stays when nodes are dropped. The graph's
     declared sensor noise, when it has one, goes the same way (flag NOISE, body key
-    "noise", a fixed 12 bytes more). Raises
+    "noise", a fixed 12 bytes more), and so does its declared up direction (flag GRAVITY,
+    body key "up", 9 bytes). Raises
     ValueError for invalid input (an odometry a decoder would refuse included) or a budget
     below the smallest possible packet. Same input, same bytes.
     """
@@ -448,10 +457,14 @@ def encode(
         records["odo"] = pack_odometry(odometry)
     if graph.noise is not None:
         records["noise"] = pack_noise(graph.noise)
+    if graph.up is not None:
+        records["up"] = pack_up(graph.up)
     nodes = _Nodes(graph)
     books = _books(codebook)
     candidates = _candidates(quantizer, books, nodes.dim)
-    planner = _Planner(nodes, books, send_edges, "odo" in records, "noise" in records)
+    planner = _Planner(
+        nodes, books, send_edges, *(key in records for key in ("odo", "noise", "up"))
+    )
     plan = _choose(planner, candidates, budget)
     return _write(nodes, plan, books, sender_id, seq, timestamp_ns, records)
 
@@ -472,10 +485,13 @@ def encoded_size(
         pack_odometry(odometry)
     if graph.noise is not None:
         pack_noise(graph.noise)
+    if graph.up is not None:
+        pack_up(graph.up)
     nodes = _Nodes(graph)
     books = _books(codebook)
     (quantizer,) = _candidates(quantizer, books, nodes.dim)
-    planner = _Planner(nodes, books, send_edges, odometry is not None, graph.noise is not None)
+    records = odometry is not None, graph.noise is not None, graph.up is not None
+    planner = _Planner(nodes, books, send_edges, *records)
     return planner.size(quantizer, nodes.count)
 
 
@@ -484,14 +500,15 @@ def smallest_packet_size(
     codebook: AnyCodebook | Sequence[AnyCodebook] | None = None,
     odometry: bool = False,
     noise: bool = False,
+    up: bool = False,
 ) -> int:
     """The fewest bytes any packet of `dim`-wide features takes: no nodes, under the most
     compact quantizer, with the odometry record when `odometry` (50 bytes more) and the
-    noise record when `noise` (12 bytes more). A budget below it can carry nothing
-    (encode raises ValueError)."""
+    noise record when `noise` (12 bytes more) and the up record when `up` (9 bytes). A
+    budget below it can carry nothing (encode raises ValueError)."""
     empty = ObservationGraph(
         np.zeros((0, 3)), np.zeros((0, dim), np.float32), np.zeros(0, np.int64), np.zeros(0)
     )
     books = _books(codebook)
-    planner = _Planner(_Nodes(empty), books, False, bool(odometry), bool(noise))
+    planner = _Planner(_Nodes(empty), books, False, bool(odometry), bool(noise), bool(up))
     return min(planner.size(q, 0) for q in _candidates(None, books, dim))

@@ -37,14 +37,15 @@ class Flag(enum.IntFlag):
     DROPPED = 0x0002  # nodes were dropped to fit the budget: body has "idx" and "n0"
     ODOMETRY = 0x0004  # body has "odo": the sender's odometry record (codec/odometry.py)
     NOISE = 0x0008  # body has "noise": the sender's declared sensor noise (codec/sensor_noise.py)
+    GRAVITY = 0x0010  # body has "up": the sender's declared up direction (codec/gravity.py)
 
 
-KNOWN_FLAGS = int(Flag.EDGES | Flag.DROPPED | Flag.ODOMETRY | Flag.NOISE)
+KNOWN_FLAGS = int(Flag.EDGES | Flag.DROPPED | Flag.ODOMETRY | Flag.NOISE | Flag.GRAVITY)
 
 
 class FixedBin(NamedTuple):
     """A body value that is one msgpack bin of exactly `length` bytes (a fixed record:
-    "odo" or "noise").
+    "odo", "noise" or "up").
 
     A NamedTuple, so that the cached size lookups hash it in C."""
 
@@ -53,7 +54,9 @@ class FixedBin(NamedTuple):
 
 # Body entries, in the order the encoder writes them. A value is an array Spec, an int
 # (msgpack uint) or a FixedBin.
-BODY_KEYS = ("pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges", "odo", "noise")
+BODY_KEYS = (
+    *("pos", "cls", "conf", "feat", "scale", "cb", "idx", "n0", "edges", "odo", "noise", "up"),
+)
 Entry = tuple[str, "Spec | int | FixedBin"]
 
 

@@ -11,6 +11,7 @@ Every pair becomes rows of fixed-size tensors padded to the largest graph in the
     ego_edge_mask     [B x N x N] bool   Delaunay neighbours plus the node itself
     ego_num_nodes     [B]         long
     ego_noise         [B x 2]     float  declared (depth_rel_sigma, bearing_sigma_deg); NaN if none
+    ego_up            [B x 3]     float  declared up direction (nope.gravity); NaN if none
     (and the same `mate_*` keys with M in place of N)
 
 and, from `collate` only (ground truth):
@@ -45,6 +46,12 @@ def declared_noise(data: dict[str, Tensor], side: str, k: int) -> SensorNoise | 
     """Pair k's declared noise on `side` ("ego" or "mate"), as its graph carried it."""
     depth, bearing = data[f"{side}_noise"][k].tolist()
     return None if math.isnan(depth) else SensorNoise(depth, bearing)
+
+
+def declared_up(data: dict[str, Tensor], side: str, k: int) -> np.ndarray | None:
+    """Pair k's declared up vector on `side` ("ego" or "mate"), as its graph carried it."""
+    up = data[f"{side}_up"][k].numpy()
+    return None if np.isnan(up[0]) else up
 
 
 def canonical_order(graph: ObservationGraph) -> np.ndarray:
@@ -98,9 +105,12 @@ def _pad_graphs(graphs: Sequence[ObservationGraph], prefix: str) -> dict[str, Te
     adjacency = np.zeros((b, n, n), np.float32)
     edge_mask = np.zeros((b, n, n), bool)
     noise = np.full((b, 2), np.nan, np.float32)
+    up = np.full((b, 3), np.nan, np.float64)
     for k, g in enumerate(graphs):
         if g.noise is not None:
             noise[k] = g.noise.depth_rel_sigma, g.noise.bearing_sigma_deg
+        if g.up is not None:
+            up[k] = g.up
         m = g.num_nodes
         if m == 0:
             continue  # an empty graph is all padding (its feature width may even differ)
@@ -125,6 +135,7 @@ def _pad_graphs(graphs: Sequence[ObservationGraph], prefix: str) -> dict[str, Te
         f"{prefix}_edge_mask": torch.from_numpy(edge_mask),
         f"{prefix}_num_nodes": torch.from_numpy(mask.sum(1).astype(np.int64)),
         f"{prefix}_noise": torch.from_numpy(noise),
+        f"{prefix}_up": torch.from_numpy(up),
     }
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from nope.graph import ObservationGraph
+from nope.gravity import up_problem
 from nope.odometry import Odometry
 from nope.sensor_noise import SensorNoise
 
@@ -73,6 +74,8 @@ SHARD_ARRAYS = {
 OPTIONAL_ARRAYS = {
     # each view's declared sensor noise (depth_rel_sigma, bearing_sigma_deg), NaN: none declared
     "view_noise": ("float32", "[V x 2]"),
+    # each view's declared up direction in the observer's frame (nope.gravity), NaN: none
+    "view_up": ("float64", "[V x 3]"),
 }
 
 # The arrays a version-2 shard adds; T = tracks in the shard.
@@ -154,6 +157,12 @@ class Shard:
             return None
         return SensorNoise(*map(float, self.arrays["view_noise"][view]))
 
+    def up(self, view: int) -> np.ndarray | None:
+        """The view's declared up vector [3], or None."""
+        if "view_up" not in self.arrays or np.isnan(self.arrays["view_up"][view, 0]):
+            return None
+        return self.arrays["view_up"][view].copy()
+
     def graph(self, view: int) -> ObservationGraph:
         a, rows = self.arrays, self.view_slice(view)
         return ObservationGraph(
@@ -162,6 +171,7 @@ class Shard:
             a["class_ids"][rows],
             a["confidences"][rows],
             noise=self.noise(view),
+            up=self.up(view),
         )
 
     def pair(self, k: int) -> PairRecord:
@@ -218,6 +228,8 @@ class Shard:
             raise DatasetError(f"{name}: positions contain NaN or infinity")
         if "view_noise" in a:
             self._validate_noise(name, views)
+        if "view_up" in a:
+            self._validate_up(name, views)
         if version == SEQUENCE_FORMAT_VERSION:
             self._validate_tracks(name, views, pairs)
 
@@ -230,6 +242,17 @@ class Shard:
             )
         for view in np.flatnonzero(~np.isnan(noise[:, 0])).tolist():
             problem = SensorNoise(*map(float, noise[view])).problem()
+            if problem:
+                raise DatasetError(f"{name}: view {view}: {problem}")
+
+    def _validate_up(self, name: str, views: int) -> None:
+        up = self.arrays["view_up"]
+        if up.dtype != np.float64 or up.shape != (views, 3):
+            raise DatasetError(
+                f"{name}: array 'view_up' is {up.dtype} {up.shape}, expected float64 {(views, 3)}"
+            )
+        for view in np.flatnonzero(~np.isnan(up[:, 0])).tolist():
+            problem = up_problem(up[view])
             if problem:
                 raise DatasetError(f"{name}: view {view}: {problem}")
 

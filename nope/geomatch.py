@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment, minimize
 
-from nope import geometry
+from nope import geometry, gravity
 from nope import geometry_kernels as kernels
 from nope.sensor_noise import SensorNoise, with_noise
 
@@ -134,13 +134,24 @@ def geometric_matches(
     *,
     decided: bool = True,
     noise: tuple[SensorNoise | None, SensorNoise | None] = (None, None),
+    up: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
 ) -> GeometricMatches:
     """Verified matches, overlap and pose from positions [N x 3], [M x 3] and probs [N x M].
 
     decided=False stops before the overlap rule (step 4): the matches and the evidence for
     it, with overlap False, so that a sweep can try many rules on one search (`decide`).
-    noise: the (ego's, mate's) declared sensor noise, each in place of ransac_conf's."""
-    found = _find(ego_positions, mate_positions, probs, conf, ransac_conf, noise)
+    noise: the (ego's, mate's) declared sensor noise, each in place of ransac_conf's.
+    up: their declared up vectors (nope.gravity): the search runs in frames levelled by
+    them, and the pose is returned between the original frames."""
+    if up[0] is None and up[1] is None:
+        found = _find(ego_positions, mate_positions, probs, conf, ransac_conf, noise)
+    else:
+        levels = gravity.levelling(up[0]), gravity.levelling(up[1])
+        ego_level = np.reshape(ego_positions, (-1, 3)) @ levels[0].T
+        mate_level = np.reshape(mate_positions, (-1, 3)) @ levels[1].T
+        found = _find(ego_level, mate_level, probs, conf, ransac_conf, noise)
+        if found.num_inliers:
+            found = replace(found, pose=gravity.unlevel_pose(found.pose, *levels))
     return decide(found, conf) if decided else found
 
 

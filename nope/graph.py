@@ -79,6 +79,8 @@ class ObservationGraph:
     confidences [N] float32 in [0, 1]
     edges       [E x 2] int64 with i < j; Delaunay of the positions unless given
     noise       the sensor's declared position noise (nope.sensor_noise), or None
+    up          [3] the world's up direction in the observer's frame, as its IMU says
+                (nope.gravity), or None
     """
 
     def __init__(
@@ -89,6 +91,7 @@ class ObservationGraph:
         confidences: np.ndarray,
         edges: np.ndarray | None = None,
         noise: SensorNoise | None = None,
+        up: np.ndarray | None = None,
     ):
         self.positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
         n = len(self.positions)
@@ -108,6 +111,7 @@ class ObservationGraph:
                 raise ValueError(f"edge index out of range for {n} nodes")
         self._edges = edges
         self.noise = noise
+        self.up = None if up is None else np.asarray(up, np.float64).reshape(3)
 
     @classmethod
     def from_checked(
@@ -118,6 +122,7 @@ class ObservationGraph:
         confidences: np.ndarray,
         edges: np.ndarray | None = None,
         noise: SensorNoise | None = None,
+        up: np.ndarray | None = None,
     ) -> ObservationGraph:
         """The graph of arrays that already are what __init__ makes of its inputs (C-ordered
         float32 [N x 3] and [N x D], int64 [N], float32 [N], edges None or int64 [E x 2] in
@@ -126,7 +131,7 @@ class ObservationGraph:
         graph = cls.__new__(cls)
         graph.positions, graph.features = positions, features
         graph.class_ids, graph.confidences = class_ids, confidences
-        graph._edges, graph.noise = edges, noise
+        graph._edges, graph.noise, graph.up = edges, noise, up
         return graph
 
     @property
@@ -170,6 +175,7 @@ class ObservationGraph:
             self.class_ids[keep],
             self.confidences[keep],
             noise=self.noise,
+            up=self.up,
         )
 
     @classmethod

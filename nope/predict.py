@@ -31,8 +31,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from nope import geomatch, geometry, matching
-from nope.batch import declared_noise
+from nope import geomatch, geometry, gravity, matching
+from nope.batch import declared_noise, declared_up
 from nope.model import NOPE
 from nope.sensor_noise import with_noise
 
@@ -170,7 +170,10 @@ def match_geometrically(
         else:
             pair = ego_p[k, rows], mate_p[k, cols], probs[k][np.ix_(rows, cols)]
         noise = declared_noise(data, "ego", k), declared_noise(data, "mate", k)
-        found = geomatch.geometric_matches(*pair, model.conf.geomatch, ransac_conf, noise=noise)
+        up = declared_up(data, "ego", k), declared_up(data, "mate", k)
+        found = geomatch.geometric_matches(
+            *pair, model.conf.geomatch, ransac_conf, noise=noise, up=up
+        )
         nodes = np.stack([rows[found.matches[:, 0]], cols[found.matches[:, 1]]], 1)
         every_match = np.ones(len(found.matches), bool)  # the matcher kept its inliers only
         estimate = geometry.RansacResult(found.pose, every_match, found.overlap, found.num_inliers)
@@ -187,6 +190,9 @@ def _ransac_on_matches(
     for k, pair in enumerate(matched):
         if pair.overlap:
             src, dst = mate_p[k, pair.matches[:, 1]], ego_p[k, pair.matches[:, 0]]
+            levels = (gravity.levelling(declared_up(data, side, k)) for side in ("ego", "mate"))
+            ego_level, mate_level = levels
+            src, dst = src @ mate_level.T, dst @ ego_level.T  # gravity-aligned frames
             rc = {**geometry.default_conf, **(ransac_conf or {})}
             noise = (  # (the mate's, the ego's), each under its own sensor's noise
                 geometry.PointNoise.of(src, with_noise(rc, declared_noise(data, "mate", k))),
@@ -194,6 +200,8 @@ def _ransac_on_matches(
             )
             est = geometry.ransac_poses(src, dst, pair.scores, count=1, noise=noise, **rc)
             est = est[0] if est else _no_pose(len(src))
+            if est.success:
+                est.pose = gravity.unlevel_pose(est.pose, ego_level, mate_level)
         else:
             est = _no_pose(0)
         estimates.append(est)

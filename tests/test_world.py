@@ -125,11 +125,10 @@ def test_detector_misses_more_far_away_and_reports_false_positives():
     near_total = near_hit = far_total = far_hit = fps = 0
     for _ in range(5):
         for v in range(world.num_connected):
-            xy, yaw = world.vehicle_state(v)
+            xy, _ = world.vehicle_state(v)
             index, _, _ = visible_objects(
                 world.objects(),
-                xy,
-                yaw,
+                world.vehicle_frame(v),
                 world.camera,
                 config,
                 world.town.buildings,

@@ -151,6 +151,11 @@ def _noise_row(noise: SensorNoise | None) -> tuple[float, float]:
     return (np.nan, np.nan) if noise is None else (noise.depth_rel_sigma, noise.bearing_sigma_deg)
 
 
+def _up_row(up: np.ndarray | None) -> np.ndarray:
+    """A view's row of the shard's view_up: NaN when it declares nothing."""
+    return np.full(3, np.nan) if up is None else up
+
+
 def shard_arrays(views: list[Observation], pairs: list) -> dict[str, np.ndarray]:
     sizes = [v.graph.num_nodes for v in views]
     dim = views[0].graph.feature_dim if views else 0
@@ -166,6 +171,7 @@ def shard_arrays(views: list[Observation], pairs: list) -> dict[str, np.ndarray]
         "view_vehicle": np.array([v.vehicle for v in views]),
         "view_step": np.array([v.step for v in views]),
         "view_noise": np.array([_noise_row(v.graph.noise) for v in views]).reshape(-1, 2),
+        "view_up": np.array([_up_row(v.graph.up) for v in views]).reshape(-1, 3),
         "positions": nodes(lambda v: v.graph.positions, 3),
         "features": nodes(lambda v: v.graph.features, dim),
         "class_ids": nodes(lambda v: v.graph.class_ids, None),

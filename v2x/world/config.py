@@ -102,6 +102,9 @@ class WorldConfig:
     tree_rate_per_100m: float = 5.0
     bin_rate_per_100m: float = 2.0
     parked_car_probability: float = 0.3  # per 6 m parking slot
+    # terrain (v2x.world.terrain): 0 is flat; else crests and sags up to this grade
+    terrain_max_grade: float = 0.0  # rise over run, e.g. 0.06 for 6 %
+    terrain_wavelength_m: float = 300.0  # typical distance from one crest to the next
     # traffic
     moving_cars: int = 150
     trucks: int = 10
@@ -131,6 +134,9 @@ class WorldConfig:
     declare_noise: bool = True  # False: packets say nothing, receivers assume their defaults
     declared_depth_rel_sigma: float = 0.0  # 0: the sensor's true depth error; else this value
     declared_bearing_sigma_deg: float = 0.0  # 0: the true bearing error; else this value
+    # each vehicle's IMU: it declares the up direction in its frame (nope.gravity)
+    declare_gravity: bool = True
+    gravity_sigma_deg: float = 0.05  # 1 sigma of the declared tilt, per axis
     # each connected vehicle's own sensor, drawn per town (off: all have the values above)
     sensor_randomization: SensorRandomizationConfig = field(
         default_factory=SensorRandomizationConfig
@@ -164,6 +170,7 @@ class WorldConfig:
             "max_range_m",
             "feature_dim",
             "hz",
+            "terrain_wavelength_m",
             "connected_vehicles",
             "lamp_spacing_m",
         ]
@@ -181,6 +188,7 @@ class WorldConfig:
             "bearing_sigma_deg",
             "declared_depth_rel_sigma",
             "declared_bearing_sigma_deg",
+            "gravity_sigma_deg",
             "appearance_noise",
             "appearance_noise_far",
             "appearance_noise_occluded",
@@ -207,6 +215,7 @@ class WorldConfig:
             _check(
                 name, value == 0 or 1e-3 <= value <= most, f"must be 0 or within [0.001, {most}]"
             )
+        _check("terrain_max_grade", 0 <= self.terrain_max_grade <= 0.2, "must be within [0, 0.2]")
         _check("block_max_m", self.block_max_m >= self.block_min_m, "must be >= block_min_m")
         _check("block_min_m", self.block_min_m >= 20, "must be >= 20 (room for a building)")
         _check("hfov_deg", self.hfov_deg < 170, "must be < 170 for a pinhole camera")

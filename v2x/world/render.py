@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from v2x.world.sensor import box_corners, world_to_vehicle
+from v2x.world.sensor import box_corners
 from v2x.world.town import CLASSES, Objects
 from v2x.world.world import World
 
@@ -69,7 +69,7 @@ def render_view(
         label: str | None = None,
         depth_bias: float = 0.0,
     ) -> None:
-        cam = camera.to_camera(world_to_vehicle(world_points, xy, yaw))
+        cam = camera.to_camera(world.vehicle_frame(vehicle).to_vehicle(world_points))
         cam = clip_near(cam)
         if len(cam) < 3:
             return

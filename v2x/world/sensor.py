@@ -13,6 +13,7 @@ import numpy as np
 
 from v2x.world.config import WorldConfig
 from v2x.world.sensor_profiles import SensorProfile, fixed_profile
+from v2x.world.terrain import VehicleFrame
 from v2x.world.town import CLASSES, CONFUSABLE, GROUPS_PER_CLASS, Objects, group_offset
 
 OCCLUSION_SAMPLES = 5  # per box side: a 5 x 5 grid estimates the hidden fraction
@@ -145,8 +146,7 @@ class Detections:
 
 def visible_objects(
     objects: Objects,
-    vehicle_xy: np.ndarray,
-    vehicle_yaw: float,
+    frame: VehicleFrame,
     camera: Camera,
     config: WorldConfig,
     buildings: np.ndarray,
@@ -158,11 +158,11 @@ def visible_objects(
     crossing a building, and at most `occlusion_hidden` of its image box covered by nearer
     objects' boxes.
     """
-    rel = objects.centres[:, :2] - vehicle_xy
+    rel = objects.centres[:, :2] - frame.xy
     near = np.flatnonzero(
         (np.einsum("ij,ij->i", rel, rel) <= config.max_range_m**2) & (objects.ids != exclude_id)
     )
-    centres = world_to_vehicle(objects.centres[near], vehicle_xy, vehicle_yaw)
+    centres = frame.to_vehicle(objects.centres[near])
     cam = camera.to_camera(centres)
     pixels = camera.project(centres)
     in_view = (
@@ -173,7 +173,7 @@ def visible_objects(
         & (pixels[:, 1] < camera.height)
     )
     near, centres = near[in_view], centres[in_view]
-    blocked = sight_blocked(vehicle_xy, objects.centres[near, :2], buildings)
+    blocked = sight_blocked(frame.xy, objects.centres[near, :2], buildings)
     near, centres = near[~blocked], centres[~blocked]
     subset = Objects(
         *(
@@ -181,7 +181,7 @@ def visible_objects(
             for f in ("ids", "classes", "groups", "centres", "yaws", "sizes")
         )
     )
-    corners = world_to_vehicle(box_corners(subset), vehicle_xy, vehicle_yaw)
+    corners = frame.to_vehicle(box_corners(subset))
     uv = camera.project(corners)  # [K x 8 x 2]
     boxes = np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
     boxes = np.clip(boxes, 0, [camera.width, camera.height, camera.width, camera.height])
@@ -216,8 +216,7 @@ def detect(
     index: np.ndarray,
     occlusion: np.ndarray,
     boxes: np.ndarray,
-    vehicle_xy: np.ndarray,
-    vehicle_yaw: float,
+    frame: VehicleFrame,
     camera: Camera,
     config: WorldConfig,
     rng: np.random.Generator,
@@ -226,7 +225,7 @@ def detect(
     """Apply misses, false positives, class confusion and depth error to the seen objects;
     `profile` is the vehicle's own sensor (default: the configuration's fixed values)."""
     profile = fixed_profile(config) if profile is None else profile
-    centres = world_to_vehicle(objects.centres[index], vehicle_xy, vehicle_yaw)
+    centres = frame.to_vehicle(objects.centres[index])
     ray = centres - [0, 0, camera.mount_height]
     distance = np.linalg.norm(ray, axis=1)
     reach = distance / config.max_range_m
@@ -243,7 +242,7 @@ def detect(
         0.95 - 0.35 * reach - 0.4 * occlusion + rng.normal(0, 0.08, len(index)), 0.2, 1.0
     )
     bearing = np.arctan2(centres[:, 1], centres[:, 0])
-    relative_yaw = objects.yaws[index] - vehicle_yaw - bearing
+    relative_yaw = objects.yaws[index] - frame.yaw - bearing
 
     # false positives: clutter somewhere in the frustum, usually with low confidence
     fp = int(rng.poisson(profile.false_positives_per_frame))

@@ -11,6 +11,7 @@ lets every vehicle process of the emulator run its own copy.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass
 
@@ -18,7 +19,7 @@ import numpy as np
 
 from nope.graph import ObservationGraph
 from nope.odometry import Odometry
-from nope.pose import quaternion_from_yaw
+from nope.pose import matrix_to_quaternion, quaternion_from_yaw
 from v2x.world.appearance import Encoder, LatentAppearance, ViewedObjects
 from v2x.world.config import WorldConfig
 from v2x.world.odometry import Odometers
@@ -27,6 +28,7 @@ from v2x.world.sensor_profiles import declared_noise, sensor_profiles
 from v2x.world.sumo_scenario import is_sumo, load
 from v2x.world.sumo_town import SumoTown
 from v2x.world.sumo_traffic import SumoTraffic
+from v2x.world.terrain import Terrain, VehicleFrame
 from v2x.world.town import Objects, Town
 from v2x.world.traffic import Traffic
 
@@ -34,6 +36,7 @@ from v2x.world.traffic import Traffic
 # report checks that they agree (v2x.emulator.run_checks): once a second.
 DIGEST_EVERY_STEPS = 10
 SUMO_ROAD_USER_LOOKS = 2000  # distinct instance looks for a SUMO world's road users
+IMU_STREAM = 12  # the random stream of the vehicles' up measurements
 
 
 @dataclass
@@ -74,6 +77,7 @@ class World:
             self.traffic = Traffic(self.town, self.config, rng, first_id=len(self.town.static))
             total = len(self.town.static) + len(self.traffic.ids)
         self.camera = Camera.from_config(self.config)
+        self.terrain = Terrain(self.config, seed)
         self.sensors = sensor_profiles(self.config, seed)  # each connected vehicle's own
         self.encoder = encoder or LatentAppearance(
             self.config.feature_dim,
@@ -154,7 +158,9 @@ class World:
     def objects(self) -> Objects:
         """All objects, static and moving, at the current step."""
         if self._objects is None:
-            self._objects = Objects.concat([self.town.static, self.traffic.objects()])
+            found = Objects.concat([self.town.static, self.traffic.objects()])
+            raised = self.terrain.on_ground(found.centres)  # standing on the ground
+            self._objects = dataclasses.replace(found, centres=raised)
         return self._objects
 
     def vehicle_state(self, vehicle: int) -> tuple[np.ndarray, float]:
@@ -163,9 +169,16 @@ class World:
         xy, yaw = self._poses
         return xy[vehicle], float(yaw[vehicle])
 
+    def vehicle_frame(self, vehicle: int) -> VehicleFrame:
+        """The vehicle's frame on the ground under it (tilted with it on a slope)."""
+        return VehicleFrame.on(self.terrain, *self.vehicle_state(vehicle))
+
     def vehicle_pose(self, vehicle: int) -> np.ndarray:
         xy, yaw = self.vehicle_state(vehicle)
-        return np.concatenate([xy, [0.0], quaternion_from_yaw(yaw)])
+        if self.terrain.flat:
+            return np.concatenate([xy, [0.0], quaternion_from_yaw(yaw)])
+        frame = self.vehicle_frame(vehicle)
+        return np.concatenate([frame.origin, matrix_to_quaternion(frame.rotation)])
 
     def vehicle_object_id(self, vehicle: int) -> int:
         return int(self.traffic.ids[vehicle])
@@ -180,23 +193,35 @@ class World:
         rng = np.random.default_rng(
             np.random.SeedSequence(self.seed, spawn_key=(4, self.step_index, vehicle))
         )
-        xy, yaw = self.vehicle_state(vehicle)
+        frame = self.vehicle_frame(vehicle)
         objects = self.objects()
         index, occlusion, boxes = visible_objects(
             objects,
-            xy,
-            yaw,
+            frame,
             self.camera,
             self.config,
             self.town.buildings,
             exclude_id=self.vehicle_object_id(vehicle),
         )
         found = detect(
-            objects, index, occlusion, boxes, xy, yaw, self.camera, self.config, rng,
+            objects, index, occlusion, boxes, frame, self.camera, self.config, rng,
             self.sensors[vehicle],
         )  # fmt: skip
         ranges = np.linalg.norm(found.positions, axis=1)
         return found.reordered(np.lexsort((np.arange(len(ranges)), ranges)))
+
+    def measured_up(self, vehicle: int) -> np.ndarray:
+        """The up direction in the vehicle's frame as its IMU measures it now: the truth
+        turned by gravity_sigma_deg of noise about each horizontal axis, seeded by (seed,
+        step, vehicle) so that every copy of the world measures the same."""
+        rng = np.random.default_rng(
+            np.random.SeedSequence(self.seed, spawn_key=(IMU_STREAM, self.step_index, vehicle))
+        )
+        roll, pitch = np.radians(self.config.gravity_sigma_deg) * rng.standard_normal(2)
+        turn = np.array([roll, pitch, 0.0])  # a small rotation about x and y
+        up = self.vehicle_frame(vehicle).up
+        up = up + np.cross(turn, up)
+        return up / np.linalg.norm(up)
 
     def describe(self, vehicle: int, found: Detections) -> Observation:
         """Add the appearance features to detections made at the current step. Kept apart
@@ -215,7 +240,12 @@ class World:
         features = self.encoder.encode(view, rng)
         declared = declared_noise(self.config, self.sensors[vehicle])
         graph = ObservationGraph(
-            found.positions, features, found.classes, found.confidences, noise=declared
+            found.positions,
+            features,
+            found.classes,
+            found.confidences,
+            noise=declared,
+            up=self.measured_up(vehicle) if self.config.declare_gravity else None,
         )
         return Observation(
             vehicle,
