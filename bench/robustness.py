@@ -17,13 +17,19 @@ noise declared, not declared, declared wrong (5 % for a true 10 %), and declared
 replaced by the ego's online estimate (nope.noise_estimate, one per teammate, in time order,
 updated every 32 pairs).
 
+Hilly towns (grades up to 6 %) are measured twice on one seed: with each vehicle's declared
+up direction, which the matcher levels both frames by (nope.gravity), and without, where
+it assumes level frames. The rotation error median is given overall and by the pair's true
+relative tilt.
+
 Methods: each `--model` (default: the shipped one), and appearance plus geometric matching
 (no learning: cosine similarity of the features into nope.geomatch). Everything goes
 through the codec first, as `v2x evaluate` does. Metrics: F1, overlap accuracy, NDA and
 pose recall (2 m, 5 deg), with PE and RE medians.
 
-Writes DIR/robustness.json and DIR/robustness.png. The machine and its load are printed
-and recorded.
+Writes DIR/robustness.json, DIR/robustness.png (the curves) and
+DIR/robustness-declarations.png (the declarations and the hills). The machine and its load
+are printed and recorded.
 """
 
 from __future__ import annotations
@@ -60,6 +66,9 @@ DECLARATIONS = (
     ("declared 5 % (wrong)", {"declared_depth_rel_sigma": 0.05}, False),
     ("declared 5 %, estimated", {"declared_depth_rel_sigma": 0.05}, True),
 )
+# hilly towns, with and without the vehicles' declared up direction (nope.gravity)
+HILLS = {"terrain_max_grade": 0.06}
+TILT_BINS_DEG = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0)
 BASELINE = "appearance + geometric matching"
 APPEARANCE_THRESHOLD = 0.45  # bench.compare's, chosen on the default world's test split
 
@@ -165,6 +174,42 @@ def evaluate(data: Path, models: dict, estimate: bool = False) -> dict[str, dict
     return {name: {k: row.get(k) for k in (*METRICS, "pairs")} for name, row in rows.items()}
 
 
+def tilt_bins(data: Path, models: dict) -> dict[str, dict]:
+    """Each model's rotation error median on the overlapping pairs it gave a pose, overall
+    and by the pair's true relative tilt (the angle between the two frames' z axes)."""
+    from nope.evaluate import score
+    from nope.geometry import rotation_error_deg
+    from nope.pose import quaternion_to_matrix
+    from v2x.over_codec import receive_all
+
+    records, _ = load_pairs(data)
+    rows = {}
+    for name, (model, books) in models.items():
+        pairs, _ = receive_all(records, None, None, books)
+        decisions = model_decisions(model, pairs, None)
+        tilt, error = [], []
+        for pair, found in zip(pairs, decisions):
+            if pair.overlap and found.pose is not None:
+                z = quaternion_to_matrix(np.asarray(pair.relative_pose[3:7]))[2, 2]
+                tilt.append(np.degrees(np.arccos(np.clip(z, -1.0, 1.0))))
+                error.append(float(rotation_error_deg(found.pose, pair.relative_pose)))
+        tilt, error = np.array(tilt), np.array(error)
+        bins = []
+        for lo, hi in zip(TILT_BINS_DEG, (*TILT_BINS_DEG[1:], 90.0)):
+            inside = (tilt >= lo) & (tilt < hi)
+            median = float(np.median(error[inside])) if inside.any() else None
+            bins.append(
+                {"from_deg": lo, "to_deg": hi, "pairs": int(inside.sum()), "re_median_deg": median}
+            )
+        row = score(pairs, decisions)
+        rows[name] = {
+            **{k: row.get(k) for k in (*METRICS, "pairs")},
+            "tilt_p90_deg": float(np.percentile(tilt, 90)) if len(tilt) else None,
+            "tilt_bins": bins,
+        }
+    return rows
+
+
 def plot(result: dict, path: Path) -> Path:
     shown = (("f1", "F1"), ("overlap_accuracy", "overlap accuracy"), ("nda", "NDA"),
              ("pose_recall_2m_5deg", "pose recall (2 m, 5°)"))  # fmt: skip
@@ -193,6 +238,42 @@ def plot(result: dict, path: Path) -> Path:
         "Held-out towns, one sensor setting changed at a time; senders declare their noise"
         + (f" (load {load[0]:.1f})" if load else "")
     )
+    return save(fig, path)
+
+
+def plot_declarations(result: dict, path: Path) -> Path:
+    """Left: the harsh setting on tracks, by what the senders declare. Right: hilly towns'
+    rotation error by relative tilt, with and without the declared up direction."""
+    fig, (left, right) = figure(1, 2, width=10.0, height=3.8)
+    declarations = result["harsh"]["declarations"]
+    labels = list(declarations)
+    models = list(declarations[labels[0]]["methods"])
+    width = 0.8 / (2 * len(models))
+    colours = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
+    for m, name in enumerate(models):
+        for j, (metric, hatch) in enumerate((("f1", None), ("pose_recall_2m_5deg", "//"))):
+            values = [declarations[d]["methods"].get(name, {}).get(metric) or 0.0 for d in labels]
+            xs = [k + ((2 * m + j) - (2 * len(models) - 1) / 2) * width for k in range(len(labels))]
+            label = f"{name}: {'F1' if metric == 'f1' else 'pose recall (2 m, 5°)'}"
+            left.bar(xs, values, width, color=colours[m % 4], hatch=hatch, label=label,
+                     edgecolor="white")  # fmt: skip
+    left.set_xticks(range(len(labels)), labels, rotation=15, ha="right")
+    left.set_ylim(0, 1.0)
+    left.set_ylabel("share")
+    left.set_title("10 % depth, 2 false positives, +10 % misses (tracks)")
+    left.legend(loc="upper right", fontsize=7)
+    for k, (frames, row) in enumerate(result["hills"]["frames"].items()):
+        for m, (name, stats) in enumerate(row["methods"].items()):
+            bins = [b for b in stats["tilt_bins"] if b["re_median_deg"] is not None]
+            xs = [(b["from_deg"] + min(b["to_deg"], 5.0)) / 2 for b in bins]
+            style = "o-" if k else "s--"
+            right.plot(xs, [b["re_median_deg"] for b in bins], style, color=colours[m % 4],
+                       label=f"{name}, {frames}")  # fmt: skip
+    right.axhline(1.5, color="0.5", lw=0.8, ls=":", label="bar: 1.5° in every bin")
+    right.set_xlabel("true relative tilt of the pair (deg; bins 0-0.5, 0.5-1, 1-2, ...)")
+    right.set_ylabel("rotation error, median (deg)")
+    right.set_title("Hilly towns (grades up to 6 %)")
+    right.legend(fontsize=7)
     return save(fig, path)
 
 
@@ -258,13 +339,32 @@ def main(argv: list[str] | None = None) -> int:
             print(f"harsh, {label} (seed {seed}): " + _line(harsh[label]["methods"]), flush=True)
             shutil.rmtree(data, ignore_errors=True)
         result["harsh"] = {"setting": HARSH, "declarations": harsh}
+        hills = {}  # one seed again: the same hilly towns, with and without the up vector
+        for label, declare in (("level frames assumed", False), ("declared up", True)):
+            world = {**HILLS, "declare_gravity": declare}
+            data = test_set(world, pairs, seed + 1, scratch / f"g{declare}", args.workers)
+            hills[label] = {"seed": seed + 1, "methods": tilt_bins(data, models)}
+            rows = hills[label]["methods"]
+            print(f"hills, {label} (seed {seed + 1}): " + _tilt_line(rows), flush=True)
+            shutil.rmtree(data, ignore_errors=True)
+        result["hills"] = {"setting": HILLS, "frames": hills}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     result["seconds"] = time.perf_counter() - began
     result["load_average_end"] = os.getloadavg()
     print(f"wrote {write_json(out / 'robustness.json', result)}")
     print(f"wrote {plot(result, out / 'robustness.png')}")
+    print(f"wrote {plot_declarations(result, out / 'robustness-declarations.png')}")
     return 0
+
+
+def _tilt_line(rows: dict[str, dict]) -> str:
+    parts = []
+    for name, row in rows.items():
+        medians = [b["re_median_deg"] for b in row["tilt_bins"] if b["re_median_deg"] is not None]
+        by_tilt = ", ".join(f"{m:.2f}" for m in medians)
+        parts.append(f"{name}: RE median {row['re_median_deg']:.2f} deg, by tilt {by_tilt}")
+    return "; ".join(parts)
 
 
 def _line(rows: dict[str, dict]) -> str:

@@ -594,3 +594,26 @@ def test_a_run_with_the_team_layer_reports_its_frames(start_run, checkpoint):
     assert team["pairs_unscored"] == team["pairs_planned"] - team["pairs_decided"]
     assert {t["teammate"] for e in frames for t in e["teammates"]} == {1, 2, 3}
     assert "team      pose availability" in run.output
+
+
+def test_the_ego_replaces_a_wrong_noise_declaration_by_its_estimate(start_run, tmp_path):
+    """Teammates whose depth errs 10 % while they declare 5 %: the ego, with the shipped
+    model, measures it from the matches it verifies and assumes its estimate instead."""
+    config = tmp_path / "wrong.json"
+    config.write_text(
+        json.dumps({"world": {"depth_rel_sigma": 0.10, "declared_depth_rel_sigma": 0.05}})
+    )
+    run = start_run(
+        ["--vehicles", "3", "--duration", "8", "--seed", str(SEED), "--config", str(config),
+         "--insecure"]
+    )  # fmt: skip
+    status, report = run.finish()
+    assert status == 0, run.output
+    assumed = report["noise"]
+    assert assumed, "no teammate's noise was re-estimated"
+    for entry in assumed.values():
+        assert entry["declared"]["depth_rel_sigma"] == pytest.approx(0.05, abs=1e-4)
+        assert 0.07 < entry["assumed"]["depth_rel_sigma"] < 0.14
+        assert entry["samples"] >= 100
+    events = [e for e in run.events() if e["event"] == "noise"]
+    assert len(events) >= len(assumed)
