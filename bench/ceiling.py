@@ -63,7 +63,15 @@ def covisibility_evidence(pairs, probs, conf: dict) -> dict[str, dict]:
     from nope.geomatch import geometric_matches
 
     found = [
-        geometric_matches(p.ego.positions, p.mate.positions, P, conf, decided=False)
+        geometric_matches(
+            p.ego.positions,
+            p.mate.positions,
+            P,
+            conf,
+            decided=False,
+            noise=(p.ego.noise, p.mate.noise),
+            up=(p.ego.up, p.mate.up),
+        )  # fmt: skip
         for p, P in zip(pairs, probs)
     ]
     count = np.array([f.num_inliers for f in found])

@@ -9,7 +9,8 @@ Methods, all on the packets the codec delivers:
   for its graph-matching baselines (object centres in the image, essential matrix with RANSAC
   and decomposition, scale from the ground truth since monocular geometry cannot recover it);
 - NOPE with the paper's matcher (thresholded Hungarian at tau): learned pose only (the
-  paper-faithful method), with the RANSAC pose on its matches, and with the essential matrix;
+  paper's method; its learned pose has collapsed toward the mean pose, docs/model.md),
+  with the RANSAC pose on its matches, and with the essential matrix;
 - NOPE with the geometric matcher (the shipped default);
 - given --head-variant, the same encoder with the other assignment head (the shipped model has
   the SuperGlue/LightGlue-style dustbin head; the variant is the paper's sigmoid head).
@@ -61,6 +62,8 @@ def appearance_methods(pairs, camera: Camera, alternatives: int = 1) -> dict[str
             pair.mate.positions,
             appearance_similarity(pair.ego, pair.mate),
             {"min_score": APPEARANCE_THRESHOLD, "alternatives": alternatives},
+            noise=(pair.ego.noise, pair.mate.noise),
+            up=(pair.ego.up, pair.mate.up),
         )
         geometric.append(
             Decisions(found.matches, found.overlap, found.pose if found.overlap else None)
@@ -94,7 +97,7 @@ def nope_methods(pairs, checkpoint: str | None, camera: Camera) -> tuple[dict, f
         for p, d in zip(pairs, paper)
     ]
     methods = {
-        f"{name}, paper: Hungarian + learned pose": learned,
+        f"{name}, paper: Hungarian + learned pose (collapsed)": learned,
         f"{name}, Hungarian + RANSAC pose": paper,
         f"{name}, Hungarian + essential matrix": essential,
         f"{name}, geometric matching": decisions,

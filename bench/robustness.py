@@ -152,6 +152,7 @@ def baseline_decisions(pairs) -> list:
             appearance_similarity(pair.ego, pair.mate),
             {"min_score": APPEARANCE_THRESHOLD},
             noise=(pair.ego.noise, pair.mate.noise),
+            up=(pair.ego.up, pair.mate.up),
         )
         out.append(Decisions(found.matches, found.overlap, found.pose if found.overlap else None))
     return out

@@ -202,8 +202,14 @@ def _undecided(
 ) -> list[geomatch.GeometricMatches]:
     return [
         geomatch.geometric_matches(
-            pair.ego.positions, pair.mate.positions, p, setting, decided=False
-        )
+            pair.ego.positions,
+            pair.mate.positions,
+            p,
+            setting,
+            decided=False,
+            noise=(pair.ego.noise, pair.mate.noise),
+            up=(pair.ego.up, pair.mate.up),
+        )  # fmt: skip
         for pair, p in zip(pairs, probs)
     ]
 

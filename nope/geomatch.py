@@ -77,6 +77,7 @@ class GeometricMatches:
     overlap: bool
     expected: int = 0  # objects expected co-visible under that pose (the smaller count)
     residual: float = 0.0  # the matches' mean squared Mahalanobis distance / inlier_chi2
+    depth_noise: float = 0.05  # the two sides' assumed depth error (share of range), mean
 
 
 # The verifier's inputs, after a bias. Append only: a verifier of 1 + k weights reads the
@@ -87,6 +88,8 @@ VERIFIER_FEATURES = (
     "mean_match_probability",
     "mean_residual",  # how tightly the pose fits its matches (chance alignments fit loosely)
     "min_match_probability",  # the weakest match: one look-alike can carry a chance pose
+    # the sensors' assumed depth error: wider gates let more chance alignments through
+    "log_depth_noise",
 )
 MIN_VERIFIER_FEATURES = 3
 
@@ -111,11 +114,13 @@ def check_conf(conf: dict[str, Any]) -> None:
 
 def verifier_features(found: GeometricMatches) -> np.ndarray:
     """[1, then VERIFIER_FEATURES] of an undecided outcome: log n, log max(expected, 1),
-    the mean match probability, the mean residual and the lowest match probability."""
+    the mean match probability, the mean residual, the lowest match probability and the
+    log of the assumed depth error."""
     n = max(found.num_inliers, 1)
     scores = found.scores
     mean, low = (float(scores.mean()), float(scores.min())) if len(scores) else (0.0, 0.0)
-    return np.array([1.0, math.log(n), math.log(max(found.expected, 1)), mean, found.residual, low])
+    counts = math.log(n), math.log(max(found.expected, 1))
+    return np.array([1.0, *counts, mean, found.residual, low, math.log(found.depth_noise)])
 
 
 def verified_probability(found: GeometricMatches, weights: Sequence[float]) -> float:
@@ -183,9 +188,11 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf, noise) -> Geo
         return nothing
     rows, cols = kernels.candidates(probs, int(c["candidates_per_node"]), float(c["min_score"]))
     rc = {**geometry.default_conf, **(ransac_conf or {})}
+    sides = with_noise(rc, noise[0]), with_noise(rc, noise[1])
+    depth_noise = 0.5 * (float(sides[0]["depth_rel_sigma"]) + float(sides[1]["depth_rel_sigma"]))
     noise = (  # every pose's, each side under its own sensor's noise
-        geometry.PointNoise.of(ego, with_noise(rc, noise[0])),
-        geometry.PointNoise.of(mate, with_noise(rc, noise[1])),
+        geometry.PointNoise.of(ego, sides[0]),
+        geometry.PointNoise.of(mate, sides[1]),
     )
     ransac = {"hypothesis_pool": c["hypothesis_pool"], "min_inliers": 2, **(ransac_conf or {})}
     estimates = geometry.ransac_poses(
@@ -219,8 +226,9 @@ def _find(ego_positions, mate_positions, probs, conf, ransac_conf, noise) -> Geo
             share = len(matches) / max(expected[a], 1)
             residual = float(scaled[a, i, j].mean()) if len(matches) else 0.0
             best = GeometricMatches(
-                matches, scores, pose, len(matches), share, False, expected[a], residual
-            )
+                matches, scores, pose, len(matches), share, False, expected[a], residual,
+                depth_noise,
+            )  # fmt: skip
             best_score = score
     return best
 

@@ -325,3 +325,24 @@ def test_team(tmp_path):
         assert row[method]["frames"] > 0 and 0 <= row[method]["pose_availability"] <= 1
     assert row["compute"]["pairs_per_frame"] > 7  # the ego's 7 pairs and teammate pairs
     assert cv2.imread(str(tmp_path / "team.png")) is not None
+
+
+def test_robustness(tmp_path):
+    from bench import robustness
+
+    argv = ["--out", str(tmp_path), "--quick", "--workers", "1"]
+    assert robustness.main(argv) == 0
+    result = json.loads((tmp_path / "robustness.json").read_text())
+    for key in ("depth_rel_sigma", "false_positives_per_frame", "extra_miss"):
+        points = result["curves"][key]["points"]
+        assert len(points) == 2 and points[0]["value"] < points[1]["value"]
+        for point in points:
+            assert set(point["methods"]) == {"shipped", robustness.BASELINE}
+            assert 0 <= point["methods"]["shipped"]["f1"] <= 1
+    declarations = result["harsh"]["declarations"]
+    assert list(declarations) == [label for label, _, _ in robustness.DECLARATIONS]
+    assert all(row["methods"]["shipped"]["pairs"] > 0 for row in declarations.values())
+    frames = result["hills"]["frames"]
+    assert sum(b["pairs"] for b in frames["declared up"]["methods"]["shipped"]["tilt_bins"]) > 0
+    for name in ("robustness.png", "robustness-declarations.png"):
+        assert cv2.imread(str(tmp_path / name)) is not None
