@@ -216,7 +216,7 @@ def plot(result: dict, path: Path) -> Path:
              ("pose_recall_2m_5deg", "pose recall (2 m, 5°)"))  # fmt: skip
     methods = list(next(iter(result["curves"].values()))["points"][0]["methods"])
     colours = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e")
-    fig, axes = figure(len(shown), len(AXES), width=3.2 * len(AXES), height=2.3 * len(shown))
+    fig, axes = figure(len(shown), len(AXES), width=3.4, height=2.4)
     axes = np.asarray(axes).reshape(len(shown), len(AXES))
     for col, (axis, key, _) in enumerate(AXES):
         points = result["curves"][key]["points"]
@@ -239,13 +239,14 @@ def plot(result: dict, path: Path) -> Path:
         "Held-out towns, one sensor setting changed at a time; senders declare their noise"
         + (f" (load {load[0]:.1f})" if load else "")
     )
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return save(fig, path)
 
 
 def plot_declarations(result: dict, path: Path) -> Path:
     """Left: the harsh setting on tracks, by what the senders declare. Right: hilly towns'
     rotation error by relative tilt, with and without the declared up direction."""
-    fig, (left, right) = figure(1, 2, width=10.0, height=3.8)
+    fig, (left, right) = figure(1, 2, width=5.5, height=3.8)
     declarations = result["harsh"]["declarations"]
     labels = list(declarations)
     models = list(declarations[labels[0]]["methods"])

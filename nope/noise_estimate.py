@@ -8,7 +8,8 @@ C_ego + R C_mate R^T (nope.geometry). Split along the mate's viewing ray v = R u
 it, the mate's share of the variance is (sigma_d r)^2 along and (sigma_b r)^2 across (r its
 range), the ego's own share is known. So each match gives
 one chi-square(1) sample of the depth error and two of the bearing error, up to the unknown
-sigma.
+sigma. Each residual is held out: taken under the pose fitted to the other matches, since
+a fit to all of them absorbs part of the noise (`held_out_residuals`).
 
 The scale is robust: sigma is the value at which the median of the normalized squared
 residuals equals chi-square(1)'s median, 0.455. Look-alikes that slip through as matches
@@ -18,8 +19,10 @@ small assumption truncates them and biases the first estimate low; using the est
 widens the gate, and the loop settles near the true value (tests/test_sensor_noise.py).
 
 The ego keeps one `NoiseEstimator` per teammate (`NoiseEstimates`) and, once it has
-`min_samples`, uses the estimate in place of the declaration when they differ by more than
-the tolerances (a declaration within them is kept, so that it does not jitter).
+`min_samples`, assumes the estimated depth error in place of the declared one when they
+differ by more than `depth_tolerance` (a declaration within it is kept, so that it does not
+jitter). The bearing error is estimated too, and reported, but not assumed: it is the less
+observable of the two (`NoiseEstimator.effective`).
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nope import geometry
+from nope import geometry, gravity
+from nope import geometry_kernels as kernels
 from nope.graph import ObservationGraph
 from nope.pose import quaternion_to_matrix
 from nope.sensor_noise import (
@@ -41,17 +45,19 @@ from nope.sensor_noise import (
 )
 
 CHI2_1_MEDIAN = 0.454936  # median of chi-square with one degree of freedom
+MIN_MATCHES = 4  # a held-out residual needs a pose from 3 others (2 always agree)
 
 default_conf = {
     "window": 1000,  # the newest depth samples per teammate the estimate uses (~70 pairs)
-    # The estimate is used from this many depth samples on, about 10 verified pairs: the
-    # median's sampling error then leaves sigma within about 12 % (1.17 / sqrt(n)), more
-    # when the two cameras look the same way and the ego's own depth error dominates.
-    "min_samples": 100,
-    # A declaration within these factors of the estimate is kept. The bearing is the less
-    # observable of the two (the ego's depth error leaks across the teammate's ray).
-    "depth_tolerance": 1.3,
-    "bearing_tolerance": 1.6,
+    # The estimate is used from this many depth samples on, about 20 verified pairs. The
+    # median's sampling error alone would leave sigma within 7 % (1.17 / sqrt(n)), but the
+    # teammate's share is what is left of the ego's own: on synthetic residuals, 150
+    # samples still gave 0.036 for a true 0.05, and 1,500 gave 0.049.
+    "min_samples": 300,
+    # A declared depth error within this factor of the estimate is kept. In an emulation of
+    # honest 5 % sensors the estimates came out at 0.038 to 0.045 (convoys, where the ego's
+    # own error is half of what is measured); a 5 % declaration of a 10 % sensor is off by 2.
+    "depth_tolerance": 1.5,
 }
 
 
@@ -68,20 +74,61 @@ class ResidualSamples:
     across_range: np.ndarray  # [2K]
 
 
+def held_out_residuals(
+    ego: np.ndarray,
+    mate: np.ndarray,
+    ups: tuple[np.ndarray | None, np.ndarray | None],
+    noise: tuple[dict, dict],
+) -> np.ndarray:
+    """Each match's residual [K x 3] (ego frame) under the pose fitted to the other matches.
+
+    Residuals under a pose fitted to all of them are too small: the fit absorbs part of the
+    noise, most of the depth error when both cameras look the same way and a translation
+    along the rays explains it. In that geometry the ego's own share is most of the
+    variance, so the teammate's remainder shrinks by far more than the fit absorbed. A
+    left-out match's residual has the noise's variance plus the fit's own error there,
+    about 1 / (K - 1) more. The fits are the matcher's maximum-likelihood planar refit
+    (nope.geometry, "Refinement") under `noise`, the (ego's, mate's) nope.geometry settings,
+    in the frames levelled by the declared ups."""
+    if len(ego) == 0:
+        return np.zeros((0, 3))
+    ego_level, mate_level = gravity.levelling(ups[0]), gravity.levelling(ups[1])
+    e, m = ego @ ego_level.T, mate @ mate_level.T
+    alpha_e, beta_e, ray_e = geometry.PointNoise.of(e, noise[0]).arrays()
+    alpha_m, beta_m, ray_m = geometry.PointNoise.of(m, noise[1]).arrays()
+    fixed = kernels.planar_fixed(alpha_e + alpha_m, beta_e, ray_e)
+    start_r, start_t = geometry.kabsch_yaw(m, e)
+    residual = np.empty_like(e)
+    for k in range(len(e)):
+        weights = np.ones(len(e))
+        weights[k] = 0.0
+        r, t = kernels.refit_planar(weights, start_r, start_t, m, e, ray_m, beta_m, fixed, 4)
+        residual[k] = (r @ m[k] + t - e[k]) @ ego_level  # back in the ego's own frame
+    return residual
+
+
 def residual_samples(
     ego_points: np.ndarray,
     mate_points: np.ndarray,
     pose: np.ndarray,
     ego_noise: SensorNoise | None,
     conf: dict | None = None,
+    ups: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
+    mate_noise: SensorNoise | None = None,
 ) -> ResidualSamples:
-    """Samples of matched points [K x 3] (ego frame, mate frame) under the mate pose [7];
-    ego_noise is the ego's own sensor (None: nope.geometry's default)."""
+    """Samples of matched points [K x 3] (ego frame, mate frame) of a pair whose pose [7]
+    was fitted to them: each match's held-out residual (`held_out_residuals`), split along
+    and across the mate's rays under that pose. ego_noise is the ego's own sensor (None:
+    nope.geometry's default); ups the declared up vectors; mate_noise what the ego assumes
+    of the teammate (for the fits' weights). Fewer than MIN_MATCHES give none."""
     c = {**geometry.default_conf, **(conf or {})}
     ego = np.asarray(ego_points, np.float64).reshape(-1, 3)
     mate = np.asarray(mate_points, np.float64).reshape(-1, 3)
+    if len(ego) < MIN_MATCHES:
+        ego, mate = ego[:0], mate[:0]
     rotation = quaternion_to_matrix(np.asarray(pose[3:7], np.float64))
-    residual = mate @ rotation.T + np.asarray(pose[:3], np.float64) - ego  # [K x 3]
+    mate_assumed = with_noise(c, mate_noise)
+    residual = held_out_residuals(ego, mate, ups, (with_noise(c, ego_noise), mate_assumed))
     ranges = np.maximum(np.linalg.norm(mate, axis=1), 1e-6)
     along_dir = (mate / ranges[:, None]) @ rotation.T  # [K x 3] v = R u
     up = np.array([0.0, 0.0, 1.0])
@@ -158,25 +205,24 @@ class NoiseEstimator:
         return SensorNoise(depth, float(np.degrees(bearing)))
 
     def effective(self, declared: SensorNoise | None) -> SensorNoise | None:
-        """What the ego should assume: the declaration while it agrees with the estimate
-        (or there is none yet), else the estimate."""
+        """What the ego should assume: the declaration while its depth error agrees with
+        the estimate (or there is no estimate yet), else the estimated depth error with the
+        declared bearing error (nope.geometry's default when nothing is declared).
+
+        The bearing estimate is not assumed: the held-out fits' own yaw error and the ego's
+        depth error leaking across the teammate's rays bias it upward. In an emulation of
+        honest sensors (0.3 degrees) it came out at 0.50 to 0.55."""
         estimate = self.estimate()
         if estimate is None:
             return declared
-        if declared is not None and self._agrees(declared, estimate):
-            return declared
-        return estimate
-
-    def _agrees(self, declared: SensorNoise, estimate: SensorNoise) -> bool:
-        depth = declared.depth_rel_sigma / estimate.depth_rel_sigma
-        bearing = declared.bearing_sigma_deg / estimate.bearing_sigma_deg
-        return all(
-            1 / tolerance <= ratio <= tolerance
-            for ratio, tolerance in (
-                (depth, float(self.conf["depth_tolerance"])),
-                (bearing, float(self.conf["bearing_tolerance"])),
-            )
-        )
+        tolerance = float(self.conf["depth_tolerance"])
+        if declared is not None:
+            ratio = declared.depth_rel_sigma / estimate.depth_rel_sigma
+            if 1 / tolerance <= ratio <= tolerance:
+                return declared
+        if declared is None:
+            return SensorNoise(estimate.depth_rel_sigma, geometry.default_conf["bearing_sigma_deg"])
+        return SensorNoise(estimate.depth_rel_sigma, declared.bearing_sigma_deg)
 
 
 class NoiseEstimates:
@@ -199,7 +245,11 @@ class NoiseEstimates:
             return
         matches = np.asarray(prediction.matches)
         ego_points, mate_points = ego.positions[matches[:, 0]], mate.positions[matches[:, 1]]
-        self.add(teammate, residual_samples(ego_points, mate_points, prediction.pose, ego.noise))
+        samples = residual_samples(
+            ego_points, mate_points, prediction.pose, ego.noise, ups=(ego.up, mate.up),
+            mate_noise=mate.noise,
+        )  # fmt: skip
+        self.add(teammate, samples)
 
     def effective(self, teammate: Hashable, declared: SensorNoise | None) -> SensorNoise | None:
         estimator = self.by_teammate.get(teammate)

@@ -614,6 +614,7 @@ def test_the_ego_replaces_a_wrong_noise_declaration_by_its_estimate(start_run, t
     for entry in assumed.values():
         assert entry["declared"]["depth_rel_sigma"] == pytest.approx(0.05, abs=1e-4)
         assert 0.07 < entry["assumed"]["depth_rel_sigma"] < 0.14
+        assert entry["assumed"]["bearing_sigma_deg"] == entry["declared"]["bearing_sigma_deg"]
         assert entry["samples"] >= 100
     events = [e for e in run.events() if e["event"] == "noise"]
     assert len(events) >= len(assumed)

@@ -211,7 +211,8 @@ def test_the_estimate_converges_on_residuals_of_a_known_scale(truth):
         estimator.add(residual_samples(ego, mate, pose, SensorNoise(0.05, 0.3)))
     found = estimator.estimate()
     assert found.depth_rel_sigma == pytest.approx(truth.depth_rel_sigma, rel=0.12)
-    assert found.bearing_sigma_deg == pytest.approx(truth.bearing_sigma_deg, rel=0.25)
+    # the bearing is the less observable: the held-out fits' own yaw error adds to it
+    assert found.bearing_sigma_deg == pytest.approx(truth.bearing_sigma_deg, rel=0.35)
 
 
 def test_look_alikes_move_the_estimate_little():
@@ -228,15 +229,28 @@ def test_look_alikes_move_the_estimate_little():
 def test_a_declaration_is_kept_while_the_estimate_agrees_and_replaced_when_it_does_not():
     estimator = NoiseEstimator()
     declared = SensorNoise(0.05, 0.3)
-    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 6, seed=2):
+    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 19, seed=2):
         estimator.add(residual_samples(ego, mate, pose, SensorNoise(0.05, 0.3)))
-    assert estimator.effective(declared) is declared  # too few samples yet (90)
-    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 4, seed=3):
+    assert estimator.effective(declared) is declared  # too few samples yet (285)
+    for ego, mate, pose in _pairs(SensorNoise(0.10, 0.3), 21, seed=3):
         estimator.add(residual_samples(ego, mate, pose, SensorNoise(0.05, 0.3)))
     assumed = estimator.effective(declared)
-    assert assumed != declared and assumed.depth_rel_sigma > 0.08
+    assert assumed.depth_rel_sigma > 0.08 and assumed.bearing_sigma_deg == 0.3
     honest = NoiseEstimator()
     for ego, mate, pose in _pairs(SensorNoise(0.05, 0.3), 40, seed=3):
         honest.add(residual_samples(ego, mate, pose, SensorNoise(0.05, 0.3)))
     assert honest.effective(declared) is declared
-    assert honest.effective(None) == honest.estimate()  # nothing declared: the estimate
+    nothing = honest.effective(None)  # nothing declared: the estimated depth error
+    assert nothing.depth_rel_sigma == honest.estimate().depth_rel_sigma
+    assert nothing.bearing_sigma_deg == 0.3  # and the matcher's default bearing error
+
+
+def test_pairs_of_too_few_matches_give_no_samples():
+    estimator = NoiseEstimator()
+    for k in (0, 1, 3):
+        ego, mate, pose = next(_pairs(SensorNoise(0.05, 0.3), 1, seed=k))
+        estimator.add(residual_samples(ego[:k], mate[:k], pose, SensorNoise(0.05, 0.3)))
+    assert estimator.num_samples == 0
+    ego, mate, pose = next(_pairs(SensorNoise(0.05, 0.3), 1, seed=4))
+    estimator.add(residual_samples(ego[:4], mate[:4], pose, SensorNoise(0.05, 0.3)))
+    assert estimator.num_samples == 4
