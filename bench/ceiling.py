@@ -60,20 +60,9 @@ def auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
 def covisibility_evidence(pairs, probs, conf: dict) -> dict[str, dict]:
     """Where the geometric matcher finds exactly 3 or 4 consistent matches, how well the
     co-visible share and the strongest match probability tell true overlaps from chance."""
-    from nope.geomatch import geometric_matches
+    from nope.geomatch import graph_matches
 
-    found = [
-        geometric_matches(
-            p.ego.positions,
-            p.mate.positions,
-            P,
-            conf,
-            decided=False,
-            noise=(p.ego.noise, p.mate.noise),
-            up=(p.ego.up, p.mate.up),
-        )  # fmt: skip
-        for p, P in zip(pairs, probs)
-    ]
+    found = [graph_matches(p.ego, p.mate, P, conf, decided=False) for p, P in zip(pairs, probs)]
     count = np.array([f.num_inliers for f in found])
     share = np.array([f.covisible_share for f in found])
     strongest = np.array([P.max() if P.size else 0.0 for P in probs])

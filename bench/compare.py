@@ -37,7 +37,7 @@ from nope.baselines import (
 from nope.checkpoint import load_model
 from nope.dataset import Dataset
 from nope.evaluate import HEADLINE_METRICS, Decisions, nope_decisions, score
-from nope.geomatch import geometric_matches
+from nope.geomatch import graph_matches
 from nope.predict import update_geomatch
 from v2x.over_codec import checkpoint_codebooks, receive_all
 from v2x.world import WorldConfig
@@ -57,13 +57,11 @@ def appearance_methods(pairs, camera: Camera, alternatives: int = 1) -> dict[str
             Decisions(matches, overlap, geometric_pose(pair.ego, pair.mate, matches, scores))
         )
         essential.append(Decisions(matches, overlap, _essential(pair, matches, camera)))
-        found = geometric_matches(
-            pair.ego.positions,
-            pair.mate.positions,
+        found = graph_matches(
+            pair.ego,
+            pair.mate,
             appearance_similarity(pair.ego, pair.mate),
             {"min_score": APPEARANCE_THRESHOLD, "alternatives": alternatives},
-            noise=(pair.ego.noise, pair.mate.noise),
-            up=(pair.ego.up, pair.mate.up),
         )
         geometric.append(
             Decisions(found.matches, found.overlap, found.pose if found.overlap else None)

@@ -73,30 +73,28 @@ BASELINE = "appearance + geometric matching"
 APPEARANCE_THRESHOLD = 0.45  # bench.compare's, chosen on the default world's test split
 
 
-def test_set(world: dict[str, Any], pairs: int, seed: int, out: Path, workers: int) -> Path:
-    """A dataset whose pairs are all test pairs of fresh towns, under world overrides."""
+def _test_towns(world: dict[str, Any]) -> DatasetConfig:
+    """The default configuration under world overrides, every town a test town."""
     config = DatasetConfig()
-    config = replace(
+    return replace(
         config,
         world=replace(config.world, **world),
         sampling=replace(config.sampling, test_fraction=1.0),
     )
-    return generate(config, out, pairs, seed, workers=workers)
+
+
+def test_set(world: dict[str, Any], pairs: int, seed: int, out: Path, workers: int) -> Path:
+    """A dataset whose pairs are all test pairs of fresh towns, under world overrides."""
+    return generate(_test_towns(world), out, pairs, seed, workers=workers)
 
 
 def track_set(world: dict[str, Any], pairs: int, seed: int, out: Path, workers: int) -> Path:
     """A dataset of tracks (100 consecutive steps of one couple each), all test tracks."""
     from v2x.sequences import SequenceConfig, generate_tracks
 
-    config = DatasetConfig()
-    config = replace(
-        config,
-        world=replace(config.world, **world),
-        sampling=replace(config.sampling, test_fraction=1.0),
-    )
     sequences = SequenceConfig()
     tracks = max(2, pairs // sequences.track_steps)  # one alone would go to the train split
-    return generate_tracks(config, sequences, out, tracks, seed, workers=workers)
+    return generate_tracks(_test_towns(world), sequences, out, tracks, seed, workers=workers)
 
 
 def load_pairs(data: Path) -> tuple[list, list | None]:
@@ -142,17 +140,15 @@ def model_decisions(model, pairs, keys: list | None) -> list:
 def baseline_decisions(pairs) -> list:
     from nope.baselines import appearance_similarity
     from nope.evaluate import Decisions
-    from nope.geomatch import geometric_matches
+    from nope.geomatch import graph_matches
 
     out = []
     for pair in pairs:
-        found = geometric_matches(
-            pair.ego.positions,
-            pair.mate.positions,
+        found = graph_matches(
+            pair.ego,
+            pair.mate,
             appearance_similarity(pair.ego, pair.mate),
             {"min_score": APPEARANCE_THRESHOLD},
-            noise=(pair.ego.noise, pair.mate.noise),
-            up=(pair.ego.up, pair.mate.up),
         )
         out.append(Decisions(found.matches, found.overlap, found.pose if found.overlap else None))
     return out

@@ -201,15 +201,7 @@ def _undecided(
     pairs: Sequence[PairRecord], probs: Sequence[np.ndarray], setting: dict
 ) -> list[geomatch.GeometricMatches]:
     return [
-        geomatch.geometric_matches(
-            pair.ego.positions,
-            pair.mate.positions,
-            p,
-            setting,
-            decided=False,
-            noise=(pair.ego.noise, pair.mate.noise),
-            up=(pair.ego.up, pair.mate.up),
-        )  # fmt: skip
+        geomatch.graph_matches(pair.ego, pair.mate, p, setting, decided=False)
         for pair, p in zip(pairs, probs)
     ]
 

@@ -48,6 +48,7 @@ from scipy.optimize import linear_sum_assignment, minimize
 
 from nope import geometry, gravity
 from nope import geometry_kernels as kernels
+from nope.graph import ObservationGraph
 from nope.sensor_noise import SensorNoise, with_noise
 
 default_conf: dict[str, Any] = {
@@ -158,6 +159,21 @@ def geometric_matches(
         if found.num_inliers:
             found = replace(found, pose=gravity.unlevel_pose(found.pose, *levels))
     return decide(found, conf) if decided else found
+
+
+def graph_matches(
+    ego: ObservationGraph,
+    mate: ObservationGraph,
+    probs: np.ndarray,
+    conf: dict[str, Any] | None = None,
+    *,
+    decided: bool = True,
+) -> GeometricMatches:
+    """`geometric_matches` of two graphs, with what each declares of its sensor (noise, up)."""
+    return geometric_matches(
+        ego.positions, mate.positions, probs, conf, decided=decided,
+        noise=(ego.noise, mate.noise), up=(ego.up, mate.up),
+    )  # fmt: skip
 
 
 def decide(found: GeometricMatches, conf: dict[str, Any] | None = None) -> GeometricMatches:
