@@ -251,6 +251,11 @@ class NoiseEstimates:
         )  # fmt: skip
         self.add(teammate, samples)
 
+    def samples(self, teammate: Hashable) -> int:
+        """The depth samples the teammate's estimate holds (0 before its first)."""
+        estimator = self.by_teammate.get(teammate)
+        return 0 if estimator is None else estimator.num_samples
+
     def effective(self, teammate: Hashable, declared: SensorNoise | None) -> SensorNoise | None:
         estimator = self.by_teammate.get(teammate)
         return declared if estimator is None else estimator.effective(declared)

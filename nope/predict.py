@@ -190,8 +190,8 @@ def _ransac_on_matches(
     for k, pair in enumerate(matched):
         if pair.overlap:
             src, dst = mate_p[k, pair.matches[:, 1]], ego_p[k, pair.matches[:, 0]]
-            levels = (gravity.levelling(declared_up(data, side, k)) for side in ("ego", "mate"))
-            ego_level, mate_level = levels
+            ego_level = gravity.levelling(declared_up(data, "ego", k))
+            mate_level = gravity.levelling(declared_up(data, "mate", k))
             src, dst = src @ mate_level.T, dst @ ego_level.T  # gravity-aligned frames
             rc = {**geometry.default_conf, **(ransac_conf or {})}
             noise = (  # (the mate's, the ego's), each under its own sensor's noise

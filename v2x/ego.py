@@ -420,7 +420,7 @@ class Ego:
                 step=step,
                 declared=None if declared is None else dataclasses.asdict(declared),
                 assumed=None if graph.noise is None else dataclasses.asdict(graph.noise),
-                samples=self.noise.by_teammate[mate].num_samples,
+                samples=self.noise.samples(mate),
             )
         self.assumed_noise[mate] = graph.noise
 

@@ -60,12 +60,6 @@ class Camera:
         )
 
 
-def world_to_vehicle(points: np.ndarray, vehicle_xy: np.ndarray, vehicle_yaw: float) -> np.ndarray:
-    c, s = np.cos(vehicle_yaw), np.sin(vehicle_yaw)
-    dx, dy = points[..., 0] - vehicle_xy[0], points[..., 1] - vehicle_xy[1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, points[..., 2]], axis=-1)
-
-
 def box_corners(objects: Objects) -> np.ndarray:
     """[K x 8 x 3] world-frame corners of the objects' 3D boxes."""
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) / 2
