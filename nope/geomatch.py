@@ -34,6 +34,10 @@ a 3D position, so we use that:
      generated apart (seed 7) it raised F1 from 0.874 to 0.889 and NDA from 0.950 to
      0.968 over the share rule, for the shipped weights (docs/model.md).
    Without overlap the pair gets no matches and no pose.
+
+Each side's positions are modelled with that side's declared sensor noise (`noise`,
+nope.sensor_noise), and with declared up vectors (`up`, nope.gravity) the search runs in
+gravity-levelled frames; `graph_matches` takes both from the graphs.
 """
 
 from __future__ import annotations
