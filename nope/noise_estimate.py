@@ -16,7 +16,7 @@ residuals equals chi-square(1)'s median, 0.455. Look-alikes that slip through as
 have residuals far out in the tail, and a median ignores them (up to half of the samples).
 The residuals come from matches the gate admitted under the noise assumed then, so a too
 small assumption truncates them and biases the first estimate low; using the estimate
-widens the gate, and the loop settles near the true value (tests/test_sensor_noise.py).
+widens the gate, and the loop settles near the true value (tests/test_emulate.py).
 
 The ego keeps one `NoiseEstimator` per teammate (`NoiseEstimates`) and, once it has
 `min_samples`, assumes the estimated depth error in place of the declared one when they
