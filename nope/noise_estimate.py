@@ -3,17 +3,18 @@
 A declaration can be absent, or wrong: a depth network's specification says 5 % while, in
 this scene, its error is 10 %. The matcher then rejects true matches whose residuals are
 larger than the declaration allows. But every verified match is a measurement of the
-error: under the fitted pose, its residual d = R s + t - e has covariance
-C_ego + R C_mate R^T (nope.geometry). Split along the mate's viewing ray v = R u and across
-it, the mate's share of the variance is (sigma_d r)^2 along and (sigma_b r)^2 across (r its
-range), the ego's own share is known. So each match gives
-one chi-square(1) sample of the depth error and two of the bearing error, up to the unknown
-sigma. Each residual is held out: taken under the pose fitted to the other matches, since
-a fit to all of them absorbs part of the noise (`held_out_residuals`).
+error: under the pose, its residual d = R s + t - e has covariance C_ego + R C_mate R^T
+(nope.geometry). Split along the mate's viewing ray v = R u and across it, the mate's share
+of the variance is (sigma_d r)^2 along and (sigma_b r)^2 across (r its range), and the
+ego's own share is known. So each match gives one chi-square(1) sample of the depth error
+and two of the bearing error, up to the unknown sigma. Each residual is held out: taken
+under the pose fitted to the other matches, since a fit to all of them absorbs part of the
+noise (`held_out_residuals`).
 
 The scale is robust: sigma is the value at which the median of the normalized squared
 residuals equals chi-square(1)'s median, 0.455. Look-alikes that slip through as matches
-have residuals far out in the tail, and a median ignores them (up to half of the samples).
+have residuals far out in the tail, and move a median little: a fifth of them moves sigma
+by under 35 %, where a root mean square grows five-fold (tests/test_sensor_noise.py).
 The residuals come from matches the gate admitted under the noise assumed then, so a too
 small assumption truncates them and biases the first estimate low; using the estimate
 widens the gate, and the loop settles near the true value (tests/test_emulate.py).
