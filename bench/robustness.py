@@ -256,10 +256,11 @@ def plot_declarations(result: dict, path: Path) -> Path:
             left.bar(xs, values, width, color=colours[m % 4], hatch=hatch, label=label,
                      edgecolor="white")  # fmt: skip
     left.set_xticks(range(len(labels)), labels, rotation=15, ha="right")
-    left.set_ylim(0, 1.0)
+    left.set_ylim(0, 1.35)  # room for the legend above the bars
+    left.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])
     left.set_ylabel("share")
     left.set_title("10 % depth, 2 false positives, +10 % misses (tracks)")
-    left.legend(loc="upper right", fontsize=7)
+    left.legend(loc="upper center", ncols=2, fontsize=7)
     for k, (frames, row) in enumerate(result["hills"]["frames"].items()):
         for m, (name, stats) in enumerate(row["methods"].items()):
             bins = [b for b in stats["tilt_bins"] if b["re_median_deg"] is not None]
@@ -267,6 +268,13 @@ def plot_declarations(result: dict, path: Path) -> Path:
             style = "o-" if k else "s--"
             right.plot(xs, [b["re_median_deg"] for b in bins], style, color=colours[m % 4],
                        label=f"{name}, {frames}")  # fmt: skip
+            if k and not m:  # how many pairs each bin holds (about the same for every line)
+                for x, b in zip(xs, bins):
+                    at = (x, b["re_median_deg"])
+                    right.annotate(
+                        f"n={b['pairs']}", at, fontsize=6, textcoords="offset points",
+                        xytext=(0, -10), ha="center",
+                    )  # fmt: skip
     right.axhline(1.5, color="0.5", lw=0.8, ls=":", label="bar: 1.5° in every bin")
     right.set_xlabel("true relative tilt of the pair (deg; bins 0-0.5, 0.5-1, 1-2, ...)")
     right.set_ylabel("rotation error, median (deg)")
