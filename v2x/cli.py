@@ -118,12 +118,6 @@ def build_parser() -> argparse.ArgumentParser:
         "covariance ellipses, the single-frame poses, the error over time) instead of a pair",
     )
     p.add_argument(
-        "--trust-declared-noise",
-        action="store_true",
-        help="the egos assume the sensor noise teammates declare, without estimating it "
-        "from verified matches (docs/sensors.md)",
-    )
-    p.add_argument(
         "--team",
         action="store_true",
         help="draw a team frame from above: every teammate's true pose and team estimate, "
