@@ -57,11 +57,11 @@ from codec import DecodeError, Packet, decode
 from codec.envelope import Rejected
 from codec.principals import ego_name
 from nope.graph import ObservationGraph
-from nope.metrics import MatchCounts
 from nope.noise_estimate import NoiseEstimates
 from nope.pose import relative_pose
 from nope.sensor_noise import SensorNoise
 from nope.team import TeamConfig
+from v2x.ego_stats import EgoStats
 from v2x.ego_team import EgoTeam, TeamJob
 from v2x.ego_tracking import EgoTracking
 from v2x.ego_truth import Snapshot, Truth, ground_truth, score, team_truth
@@ -78,7 +78,7 @@ from v2x.runtime import (
     wait_for_go,
 )
 from v2x.transport import alive_all, open_session, rx_all, vehicle_of
-from v2x.trust import Rejections, credentials_for, verifier_for
+from v2x.trust import credentials_for, verifier_for
 from v2x.world import Observation, World, WorldConfig
 from v2x.world.world import DIGEST_EVERY_STEPS
 
@@ -142,43 +142,6 @@ class Batch:
     truths: list[Truth]
     egos: list[ObservationGraph]
     team: list[TeamJob] = field(default_factory=list)
-
-
-@dataclass
-class EgoStats:
-    received: int = 0  # samples on rx/**, own and garbage included
-    received_bytes: int = 0
-    decoded: int = 0
-    decode_errors: int = 0
-    own: int = 0
-    pairs: int = 0
-    overlap_correct: int = 0
-    skipped: dict[str, int] = field(default_factory=dict)  # skipped pairs by reason
-    ticks_skipped: int = 0  # world steps the ego was too late to observe
-    counts: MatchCounts = field(default_factory=MatchCounts)
-    tracker_s: float = 0.0  # the tracker's time in the ego process
-    tracking_errors: int = 0
-    verified: int = 0  # samples whose envelope passed every check (secured runs)
-    rejections: Rejections = field(default_factory=Rejections)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "received": self.received,
-            "received_bytes": self.received_bytes,
-            "decoded": self.decoded,
-            "decode_errors": self.decode_errors,
-            "own": self.own,
-            "pairs": self.pairs,
-            "overlap_correct": self.overlap_correct,
-            "skipped_pairs": dict(self.skipped),
-            "ticks_skipped": self.ticks_skipped,
-            "f1": self.counts.f1,
-            "tracker_s": self.tracker_s,
-            "tracking_errors": self.tracking_errors,
-            "verified": self.verified,
-            "rejected": dict(self.rejections.by_reason),
-            "unknown_signers": dict(self.rejections.unknown_signers),
-        }
 
 
 # ------------------------------------------------------------------ the ego
