@@ -186,10 +186,14 @@ class NoiseEstimator:
         window = int(self.conf["window"])
         self._along: deque[tuple[float, float, float]] = deque(maxlen=window)
         self._across: deque[tuple[float, float, float]] = deque(maxlen=2 * window)
+        # estimate() of the samples as they are: a bisection over a window of medians,
+        # which the ego would otherwise repeat for every packet of the teammate
+        self._estimate: SensorNoise | None = None
 
     def add(self, samples: ResidualSamples) -> None:
         self._along.extend(zip(samples.along, samples.along_known, samples.along_range))
         self._across.extend(zip(samples.across, samples.across_known, samples.across_range))
+        self._estimate = None
 
     @property
     def num_samples(self) -> int:
@@ -199,11 +203,13 @@ class NoiseEstimator:
         """The robust estimate, or None before `min_samples` depth samples."""
         if self.num_samples < int(self.conf["min_samples"]):
             return None
-        along, across = np.array(self._along), np.array(self._across)
-        depth = robust_sigma(along[:, 0], along[:, 1], along[:, 2], DEPTH_REL_SIGMA_RANGE)
-        low, high = np.radians(BEARING_SIGMA_DEG_RANGE)
-        bearing = robust_sigma(across[:, 0], across[:, 1], across[:, 2], (low, high))
-        return SensorNoise(depth, float(np.degrees(bearing)))
+        if self._estimate is None:
+            along, across = np.array(self._along), np.array(self._across)
+            depth = robust_sigma(along[:, 0], along[:, 1], along[:, 2], DEPTH_REL_SIGMA_RANGE)
+            low, high = np.radians(BEARING_SIGMA_DEG_RANGE)
+            bearing = robust_sigma(across[:, 0], across[:, 1], across[:, 2], (low, high))
+            self._estimate = SensorNoise(depth, float(np.degrees(bearing)))
+        return self._estimate
 
     def effective(self, declared: SensorNoise | None) -> SensorNoise | None:
         """What the ego should assume: the declaration while its depth error agrees with

@@ -217,7 +217,7 @@ class Ego:
         self.drain()
         deadline = time.monotonic() + RESULT_WAIT_AT_STOP_S
         while self.out is not None and time.monotonic() < deadline:
-            self.collect()
+            self.collect(submit_next=False)
             time.sleep(0.005)
         leftovers = list(self.waiting.values()) + (self.out.pairs if self.out else [])
         for w in leftovers:
@@ -392,7 +392,8 @@ class Ego:
         self.log.event("pair_skipped", ego=self.config.vehicle, reason=reason, mate=mate, step=step)
 
     def submit(self) -> None:
-        """Send the oldest waiting pairs (up to max_batch) to the worker, with their truth."""
+        """Send the oldest waiting pairs (up to max_batch) to the worker, then work out their
+        truth while it runs them: the worker never waits for the ego's bookkeeping."""
         newest = next(reversed(self.history)) if self.history else -1
         ready: list[Waiting] = []
         for mate, w in list(self.waiting.items()):
@@ -409,16 +410,7 @@ class Ego:
         take = max(1, min(self.config.max_batch, int(self.config.batch_s / self.pair_cost_s)))
         for w in ready[take:]:
             self.waiting[w.mate] = w  # back in line for the next batch
-        batch = Batch([], [], [])
-        for w in ready[:take]:
-            own, past = self.history[w.step]
-            truth = ground_truth(past, own, w.mate, w.packet, self.worker.max_nodes)
-            if truth is None:
-                self.skip("truth_mismatch", w.mate, w.step)
-            else:
-                batch.pairs.append(w)
-                batch.truths.append(truth)
-                batch.egos.append(own.graph)
+        batch = Batch(ready[:take], [], [self.history[w.step][0].graph for w in ready[:take]])
         if self.team is not None and self.worker_alive:
             # The team's pairs ride along in the room the ego's own have left.
             batch.team = self.team.take(take - len(batch.pairs))
@@ -428,12 +420,17 @@ class Ego:
         mates = [w.packet.graph for w in batch.pairs] + [job.graph_b for job in batch.team]
         try:
             self.worker.submit(egos, mates)
-            self.out = batch
         except WorkerError as error:
             self._worker_failed(error, batch.pairs, batch.team)
+            return
+        self.out = batch
+        for w in batch.pairs:  # None: the packet does not fit the ego's snapshot of its step
+            own, past = self.history[w.step]
+            batch.truths.append(ground_truth(past, own, w.mate, w.packet, self.worker.max_nodes))
 
-    def collect(self) -> None:
-        """Score the batch at the worker if its answer is back."""
+    def collect(self, submit_next: bool = True) -> None:
+        """Score the batch at the worker if its answer is back, once the next batch is out
+        (`submit_next`: the loop's case; not at the stop, when nothing new may leave)."""
         if self.out is None:
             return
         try:
@@ -454,8 +451,13 @@ class Ego:
             return
         # Exponential average: follows the worker's share of the CPU within a few batches.
         self.pair_cost_s = 0.7 * self.pair_cost_s + 0.3 * result.seconds / len(result.pairs)
+        if submit_next:
+            self.submit()  # the next batch leaves first: the worker runs it meanwhile
         for w, truth, own, prediction in zip(batch.pairs, batch.truths, batch.egos, result.pairs):
-            self.record(w, truth, own, prediction, result)
+            if truth is None:
+                self.skip("truth_mismatch", w.mate, w.step)
+            else:
+                self.record(w, truth, own, prediction, result)
         if self.team is not None:
             for job, prediction in zip(batch.team, result.pairs[len(batch.pairs) :]):
                 self.team.result(job, prediction)
