@@ -242,6 +242,17 @@ def compute_bound(model, n: int, dims: tuple[int, ...], seed: int, peak: float) 
     return out
 
 
+def products_at_target(model, batch: int, seconds: float, seed: int, peak: float) -> dict:
+    """bench.matrix_products on `batch` synthetic pairs of TARGET_MAX_NODES nodes."""
+    from bench.matrix_products import products_alone
+    from nope.batch import collate_graphs
+
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(TARGET_MAX_NODES, 1)))
+    pairs = [synthetic_pair(rng, TARGET_MAX_NODES, model.conf.input_dim) for _ in range(batch)]
+    data = collate_graphs([e for e, _ in pairs], [m for _, m in pairs], model.conf.max_nodes)
+    return products_alone(model, data, batch, max(seconds, 0.1), peak)
+
+
 def _mflop(call, pairs: int) -> float:
     """Matrix-product MFLOP of call() per pair."""
     from torch.utils.flop_counter import FlopCounterMode
@@ -382,6 +393,16 @@ def main(argv: list[str] | None = None) -> int:
             f"{b['encoder_mflop']:.1f}), pose network {b['pose_mflop']:.1f}: at that peak the "
             f"high level alone could run at most {b['max_high_level_pairs_per_s']:,.0f} pairs/s"
         )
+    alone = products_at_target(model, batch, seconds, args.seed, peak)
+    own = bound[str(model.conf.dim)]["max_high_level_pairs_per_s"]
+    predicted = cells["predict"]["batched"].get(str(TARGET_MAX_NODES), {}).get("pairs_per_s")
+    print(
+        f"  the high level's {alone['products']} matrix products alone, replayed at the "
+        f"model's shapes on {batch} pairs of {TARGET_MAX_NODES} nodes: "
+        f"{alone['pairs_per_s']:,.0f} pairs/s ({alone['gflops']:.0f} GFLOP/s, "
+        f"{alone['share_of_peak']:.0%} of the bound)"
+        + ("" if predicted is None else f"; batched predict {predicted / own:.0%} of it")
+    )
     real = None
     if args.data:
         try:
@@ -432,6 +453,7 @@ def main(argv: list[str] | None = None) -> int:
             "verdict": verdict,
             "peak_gflops": peak,
             "compute_bound": bound,
+            "products_alone": alone,
             "real_pairs": real,
             "seconds": time.time() - start,
         },

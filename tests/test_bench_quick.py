@@ -145,6 +145,25 @@ def test_inference(tmp_path, checkpoint, small_dataset):
         assert 0 < b["encoder_mflop"] < b["high_level_mflop"] and b["pose_mflop"] > 0
         assert b["max_high_level_pairs_per_s"] == pytest.approx(peak * 1e3 / b["high_level_mflop"])
     assert 2.5 < bound["256"]["high_level_mflop"] / bound["128"]["high_level_mflop"] < 5
+    # the same products, replayed alone, carry the FLOPs the bound counts
+    alone = result["products_alone"]
+    assert alone["mflop_per_pair"] == pytest.approx(bound["128"]["high_level_mflop"], rel=1e-6)
+    assert alone["pairs_per_s"] == pytest.approx(8 / alone["ms_per_batch"] * 1e3)
+    assert alone["share_of_peak"] == pytest.approx(alone["gflops"] / peak)
+
+
+def test_record_products_sees_every_matrix_product_with_its_layout():
+    import torch
+
+    from bench.matrix_products import record_products
+
+    layer, x = torch.nn.Linear(8, 4), torch.randn(3, 5, 8)
+    with torch.inference_mode():
+        recorded = record_products(lambda: layer(x) @ torch.randn(4, 2).T.T)
+    names = [op.overloadpacket.__name__ for op, _ in recorded]
+    assert names == ["linear", "matmul"]
+    assert recorded[0][1][0] == (torch.Size([3, 5, 8]), (40, 8, 1))
+    assert recorded[1][1][1][0] == torch.Size([4, 2])
 
 
 def test_synthetic_pairs_share_objects():
