@@ -107,6 +107,10 @@ class EgoConfig:
     # The team layer (v2x.ego_team): TeamConfig overrides, e.g. {"pairs_per_frame": 24};
     # None runs without it.
     team: dict[str, Any] | None = None
+    # A batch that carries teammate pairs is sized to take about this long at the worker:
+    # the ego's own pairs of a step arrive within some 50 ms and need most of the rest of
+    # the 100 ms step, so a teammate pair must not hold them up for more than this.
+    team_batch_s: float = 0.02
     # Estimate each teammate's sensor noise from verified matches (nope.noise_estimate) and
     # assume it where it disagrees with the declaration; False: trust what packets declare.
     estimate_noise: bool = True
@@ -204,6 +208,7 @@ class Ego:
                 break
             due = next_step / hz
             if now >= due and due < self.config.duration_s:
+                self.collect()  # an answer that is back sends the next batch out first
                 next_step = self.tick(next_step, now, hz) + 1
                 continue
             self.drain()
@@ -412,8 +417,10 @@ class Ego:
             self.waiting[w.mate] = w  # back in line for the next batch
         batch = Batch(ready[:take], [], [self.history[w.step][0].graph for w in ready[:take]])
         if self.team is not None and self.worker_alive:
-            # The team's pairs ride along in the room the ego's own have left.
-            batch.team = self.team.take(take - len(batch.pairs))
+            # The team's pairs ride along in the room the ego's own have left, in a batch
+            # short enough that the ego's own pairs arriving meanwhile need not wait long.
+            room = min(take, int(self.config.team_batch_s / self.pair_cost_s))
+            batch.team = self.team.take(room - len(batch.pairs))
         if not batch.pairs and not batch.team:
             return
         egos = batch.egos + [job.graph_a for job in batch.team]

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from v2x.world import sensor_kernels
 from v2x.world.config import WorldConfig
 from v2x.world.sensor_profiles import SensorProfile, fixed_profile
 from v2x.world.terrain import VehicleFrame
@@ -73,18 +74,13 @@ def box_corners(objects: Objects) -> np.ndarray:
 def segments_blocked(start: np.ndarray, ends: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """[K] bool: does the ground segment start -> ends[k] cross any building footprint?
 
-    Slab test of each segment against each axis-aligned box [B x (x0, y0, x1, y1, ...)].
-    Buildings are taller than the camera, so crossing a footprint blocks the view.
+    Slab test of each segment against each axis-aligned box [B x (x0, y0, x1, y1, ...)]
+    (v2x.world.sensor_kernels). Buildings are taller than the camera, so crossing a
+    footprint blocks the view.
     """
-    if len(boxes) == 0 or len(ends) == 0:
-        return np.zeros(len(ends), dtype=bool)
-    direction = ends - start  # [K x 2]
-    safe = np.where(np.abs(direction) < 1e-9, 1e-9, direction)
-    t0 = (boxes[None, :, 0:2] - start) / safe[:, None, :]  # [K x B x 2]
-    t1 = (boxes[None, :, 2:4] - start) / safe[:, None, :]
-    enter = np.minimum(t0, t1).max(axis=2)
-    leave = np.maximum(t0, t1).min(axis=2)
-    return ((enter <= leave) & (leave > 0) & (enter < 1)).any(axis=1)
+    return sensor_kernels.segments_blocked(
+        np.asarray(start, np.float64), np.asarray(ends, np.float64), np.asarray(boxes, np.float64)
+    )
 
 
 ORIENTED_BUILDING_COLUMNS = 6  # cx, cy, half length, half width, yaw, height (SUMO worlds)
@@ -186,23 +182,11 @@ def visible_objects(
 
 
 def occluded_fraction(boxes: np.ndarray, distance: np.ndarray) -> np.ndarray:
-    """[K] share of each image box [K x 4] covered by the boxes of nearer objects."""
-    k = len(boxes)
-    if k == 0:
-        return np.zeros(0)
-    grid = (np.arange(OCCLUSION_SAMPLES) + 0.5) / OCCLUSION_SAMPLES
-    gu, gv = np.meshgrid(grid, grid, indexing="ij")
-    u = boxes[:, None, 0] + gu.ravel()[None] * (boxes[:, None, 2] - boxes[:, None, 0])
-    v = boxes[:, None, 1] + gv.ravel()[None] * (boxes[:, None, 3] - boxes[:, None, 1])
-    inside = (
-        (u[:, :, None] >= boxes[None, None, :, 0])
-        & (u[:, :, None] <= boxes[None, None, :, 2])
-        & (v[:, :, None] >= boxes[None, None, :, 1])
-        & (v[:, :, None] <= boxes[None, None, :, 3])
+    """[K] share of each image box [K x 4] covered by the boxes of nearer objects, on an
+    OCCLUSION_SAMPLES x OCCLUSION_SAMPLES grid of points (v2x.world.sensor_kernels)."""
+    return sensor_kernels.occluded_fraction(
+        np.asarray(boxes, np.float64), np.asarray(distance, np.float64), OCCLUSION_SAMPLES
     )
-    nearer = distance[None, :] < distance[:, None] - 0.3  # [K x K]: j is in front of i
-    covered = (inside & nearer[:, None, :]).any(axis=2)
-    return covered.mean(axis=1)
 
 
 def detect(
