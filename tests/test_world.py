@@ -4,7 +4,7 @@ import pytest
 from nope.dataset import Dataset
 from nope.pose import transform_points
 from v2x.world import World, WorldConfig
-from v2x.world.sensor import segments_blocked
+from v2x.world.sensor import occluded_fraction, segments_blocked
 from v2x.world.town import CLASS_ID
 
 
@@ -85,6 +85,26 @@ def test_segment_test_against_a_box():
     starts = np.array([0.0, 0.0])
     ends = np.array([[30.0, 0.0], [5.0, 0.0], [30.0, 20.0], [15.0, 0.0]])
     assert segments_blocked(starts, ends, box).tolist() == [True, False, False, True]
+    # a segment along an axis (no x extent), and boxes behind the start
+    assert segments_blocked(np.array([15.0, -20.0]), np.array([[15.0, 20.0]]), box).tolist() == [
+        True
+    ]
+    assert not segments_blocked(np.array([25.0, 0.0]), np.array([[40.0, 0.0]]), box).any()
+
+
+def test_occlusion_counts_the_grid_points_nearer_boxes_cover():
+    boxes = np.array(
+        [
+            [0.0, 0.0, 10.0, 10.0],  # far, half behind the near box's left edge at u = 5
+            [5.0, -5.0, 20.0, 20.0],  # near
+            [30.0, 0.0, 40.0, 10.0],  # far, beside it
+            [6.0, 0.0, 8.0, 10.0],  # inside the near box's image, but only 0.2 m behind it
+        ]
+    )
+    distance = np.array([30.0, 10.0, 30.0, 10.2])
+    # grid columns at u = 1, 3, 5, 7, 9: the last three lie in the near box (5 <= u <= 20)
+    assert occluded_fraction(boxes, distance).tolist() == [0.6, 0.0, 0.0, 0.0]
+    assert occluded_fraction(np.zeros((0, 4)), np.zeros(0)).shape == (0,)
 
 
 def test_frustum_and_range(world):
