@@ -29,7 +29,9 @@ time, the ego goes on receiving meanwhile; at most one packet per teammate waits
 newest: an older one still waiting is counted as a skipped pair, "superseded"); the next
 batch takes the oldest waiting pairs, as many as the worker does in about `batch_s` at its
 measured cost per pair (1 to `max_batch`): full batches when it is fast, and results that
-are still fresh when it is starved of CPU.
+are still fresh when it is starved of CPU. The worker never waits for the ego: when an
+answer is back, the next batch leaves before the answer is scored, and a batch's ground
+truth is worked out while the worker runs it.
 
 The ego remembers (v2x.ego_tracking): one nope.tracking TrackedEgo over all its teammates
 takes its own odometry at every step it observes, the tracked decision on every scored
@@ -139,11 +141,12 @@ class Waiting:
 
 @dataclass
 class Batch:
-    """Pairs out at the inference worker, with their ground truth and the ego's graphs,
-    then the team layer's teammate pairs (after them in the worker's batch)."""
+    """Pairs out at the inference worker, with their ground truth (worked out once the
+    batch has left; None for a packet that does not fit the ego's snapshot) and the ego's
+    graphs, then the team layer's teammate pairs (after them in the worker's batch)."""
 
     pairs: list[Waiting]
-    truths: list[Truth]
+    truths: list[Truth | None]
     egos: list[ObservationGraph]
     team: list[TeamJob] = field(default_factory=list)
 
