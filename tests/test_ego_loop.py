@@ -72,3 +72,12 @@ def test_the_next_batch_leaves_before_the_last_one_is_scored():
     del recorded[:]
     ego.collect(submit_next=False)  # at the stop: score what is back, send nothing new
     assert recorded == ["pair"] and ego.out is None and ego.stats.pairs == 2
+
+
+def test_the_ego_stops_within_the_time_the_orchestrator_gives_it():
+    from v2x.ego import RESULT_WAIT_AT_STOP_S
+    from v2x.emulator.orchestrator import STOP_TIMEOUT_S
+    from v2x.inference_worker import CLOSE_WAIT_S
+
+    # its last batch, then its worker, with a second to spare for its Zenoh session
+    assert RESULT_WAIT_AT_STOP_S + CLOSE_WAIT_S + 1.0 <= STOP_TIMEOUT_S

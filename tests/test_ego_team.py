@@ -14,7 +14,7 @@ from nope.odometry import Odometry
 from nope.team import TeamConfig
 from nope.tracking import Tracker
 from v2x.cli import main
-from v2x.ego_team import LAG_STEPS, EgoTeam
+from v2x.ego_team import LAG_STEPS, EgoTeam, next_budget
 from v2x.ego_truth import joined_members
 from v2x.emulator.options import EmulateOptions
 from v2x.emulator.report import Report
@@ -62,12 +62,21 @@ def test_the_team_layer_plans_within_its_budget_counts_what_it_could_not_decide_
     assert [e["step"] for e in frames] == list(range(0, 12 - LAG_STEPS - 1))
     planned = [e["pairs_planned"] for e in frames]
     assert planned[0] == TeamConfig().pairs_per_frame  # a full budget at first ...
-    assert planned[1:] == [7] * (len(frames) - 1)  # ... then 2 more than were decided
+    # ... then what was decided, and one more after a frame that decided all it planned
+    assert planned[1:] == [5 + k % 2 for k in range(len(frames) - 1)]
     assert all(e["pairs_decided"] == 5 for e in frames)
     stats = team.stats
     # Every frame finished so far, plus the one still planned: all counted
     assert stats.pairs_planned - stats.pairs_decided == stats.pairs_unscored + team.waiting
     assert team.errors == 0
+
+
+def test_the_budget_probes_for_room_only_after_a_frame_it_finished():
+    assert next_budget(24, planned=6, decided=6) == 7
+    assert next_budget(24, planned=24, decided=24) == 24  # never past pairs_per_frame
+    assert next_budget(24, planned=7, decided=5) == 5
+    assert next_budget(24, planned=3, decided=0) == 0
+    assert next_budget(24, planned=0, decided=0) == 1  # a starved frame tries again
 
 
 def test_a_path_of_overlapping_views_joins_members_to_the_ego():

@@ -15,10 +15,11 @@ behind its own observation so that the packets of that step have arrived:
   among the teammates whose packet of that step came, and they wait for the inference
   worker, which takes them after the ego's own pairs, in the room its batch has left
   (v2x.ego.Ego.submit). Pairs still not decided when their frame is finished are counted
-  as unscored. How many it plans follows what the worker managed: two more than the
-  previous frame decided, at most `pairs_per_frame`, so that a machine too busy for the
-  whole budget spends it on the pairs the schedule ranks first (live tracks), not on a
-  queue that goes stale.
+  as unscored. How many it plans follows what the worker managed (`next_budget`): as
+  many as the previous frame decided, or one more when it decided all it planned, at most
+  `pairs_per_frame`. A machine too busy for the whole budget spends it on the pairs the
+  schedule ranks first (live tracks), not on a queue that goes stale, and leaves at most
+  one planned pair of a frame undecided while it probes for room.
 
 Every packet's odometry feeds its sender's own tracks (TeamEgo.teammate_odometry), and
 every decision on the ego's own pairs is evidence for or against the ego's track
@@ -46,7 +47,7 @@ from nope.tracking.decisions import FrameDecision
 from v2x.ego_tracking import COVARIANCE_DIGITS, POSE_DECIMALS, rounded
 
 LAG_STEPS = 3  # the team frame runs 300 ms behind the ego's observation
-ADAPT_STEP = 2  # a frame may plan this many pairs more than the previous one decided
+ADAPT_STEP = 1  # after a frame whose planned pairs were all decided, plan this many more
 
 
 @dataclass(frozen=True)
@@ -80,9 +81,16 @@ class TeamStats:
 @dataclass
 class _Planned:
     step: int
-    jobs: list[TeamJob]
+    jobs: list[TeamJob]  # not yet handed to the worker
     decided: set[Pair] = field(default_factory=set)
     out: int = 0  # jobs handed to the worker and not back yet
+    count: int = 0  # jobs planned
+
+
+def next_budget(cap: int, planned: int, decided: int) -> int:
+    """Teammate pairs to plan for the next frame: a few more when every planned pair of
+    this one was decided (the worker may have more room), else as many as were decided."""
+    return min(cap, planned + ADAPT_STEP) if decided >= planned else decided
 
 
 class EgoTeam:
@@ -174,8 +182,8 @@ class EgoTeam:
         started = time.perf_counter()
         if self.planned is not None:
             self._finish(self.planned, tracker, truth)
-            done = len(self.planned.decided)
-            self.budget = min(self.team.conf.pairs_per_frame, done + ADAPT_STEP)
+            planned, done = self.planned.count, len(self.planned.decided)
+            self.budget = next_budget(self.team.conf.pairs_per_frame, planned, done)
             self.planned = None
         t = step - LAG_STEPS
         for old in [s for s in self.packets if s < t - self.keep_steps]:
@@ -188,7 +196,7 @@ class EgoTeam:
                 self._error("pairs", t, error)
                 chosen = []
             jobs = [TeamJob(t, p, arrived[p[0]].graph, arrived[p[1]].graph) for p in chosen]
-            self.planned = _Planned(t, jobs)
+            self.planned = _Planned(t, jobs, count=len(jobs))
             self.stats.pairs_planned += len(jobs)
         self.stats.team_s += time.perf_counter() - started
 

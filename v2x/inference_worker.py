@@ -27,6 +27,10 @@ from v2x.runtime import child_setup, parent_alive
 # What the start-up line says while the worker compiles the matcher (docs/emulator.md).
 COMPILING = "compiling the geometric matcher (once after an install, about 30 s)"
 WARM_PAIRS = 8  # pairs of the timed warm-up batch
+# At the end of a run the worker gets this long to stop by itself: with the ego's own wait
+# for its last batch (v2x.ego.RESULT_WAIT_AT_STOP_S) it must fit in the time the
+# orchestrator gives a process to exit (v2x.emulator.orchestrator.STOP_TIMEOUT_S).
+CLOSE_WAIT_S = 1.5
 
 
 class WorkerError(RuntimeError):
@@ -150,11 +154,13 @@ class InferenceWorker:
         except EOFError:
             raise WorkerError("the inference worker died") from None
 
-    def close(self) -> None:
+    def close(self, wait_s: float = CLOSE_WAIT_S) -> None:
+        """Tell the worker to stop and give it `wait_s` to finish its batch and say so
+        (its CPU time comes with that), then kill it."""
+        deadline = time.monotonic() + wait_s
         self.outbox.put(None)
-        self.sender.join(5.0)
+        self.sender.join(max(0.0, deadline - time.monotonic()))
         try:
-            deadline = time.monotonic() + 5.0
             while self.results.poll(max(0.0, deadline - time.monotonic())):
                 message = self.results.recv()  # a batch's answer may still be on its way
                 if isinstance(message, tuple) and message[0] == "stopped":
@@ -162,7 +168,7 @@ class InferenceWorker:
                     break
         except (OSError, EOFError):
             pass
-        self.process.join(5.0)
+        self.process.join(max(0.0, deadline - time.monotonic()))
         if self.process.is_alive():
             self.process.kill()
             self.process.join(2.0)
