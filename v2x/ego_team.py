@@ -18,8 +18,7 @@ behind its own observation so that the packets of that step have arrived:
   as unscored. How many it plans follows what the worker managed (`next_budget`): as
   many as the previous frame decided, or one more when it decided all it planned, at most
   `pairs_per_frame`. A machine too busy for the whole budget spends it on the pairs the
-  schedule ranks first (live tracks), not on a queue that goes stale, and leaves at most
-  one planned pair of a frame undecided while it probes for room.
+  schedule ranks first (live tracks), not on a queue that goes stale.
 
 Every packet's odometry feeds its sender's own tracks (TeamEgo.teammate_odometry), and
 every decision on the ego's own pairs is evidence for or against the ego's track
@@ -88,8 +87,8 @@ class _Planned:
 
 
 def next_budget(cap: int, planned: int, decided: int) -> int:
-    """Teammate pairs to plan for the next frame: a few more when every planned pair of
-    this one was decided (the worker may have more room), else as many as were decided."""
+    """Teammate pairs to plan for the next frame: ADAPT_STEP more when every planned pair
+    of this one was decided (the worker may have more room), else as many as were decided."""
     return min(cap, planned + ADAPT_STEP) if decided >= planned else decided
 
 
