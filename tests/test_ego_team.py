@@ -71,6 +71,35 @@ def test_the_team_layer_plans_within_its_budget_counts_what_it_could_not_decide_
     assert team.errors == 0
 
 
+def test_a_pair_answered_after_its_frame_is_still_decided_and_counted_late():
+    events = []
+    team = EgoTeam(lambda kind, **f: events.append({"event": kind, **f}), 0, TeamConfig(), 50)
+    decided = []
+    real = team.team.decide_pair
+    team.team.decide_pair = lambda pair, step, *rest: (
+        decided.append(step) or real(pair, step, *rest)
+    )
+    tracker = Tracker()
+    held = []  # the first frame's first job, out at the worker while its frame is finished
+    for s in range(8):
+        tracker.ego_odometry(Odometry(0, s, np.zeros(3), np.eye(3) * 1e-8))
+        for m in (1, 2, 3):
+            team.packet(m, s, packet(s))
+        team.tick(s, tracker, truth)
+        for job in held:  # its answer comes one tick late
+            team.result(job, no_match())
+        jobs = team.take(3)
+        held = jobs[:1] if jobs and not decided else []
+        for job in jobs[len(held) :]:
+            team.result(job, no_match())
+    frames = [e for e in events if e["event"] == "team"]
+    first = frames[0]
+    assert first["pairs_planned"] == 3 and first["pairs_decided"] == 2
+    assert sum(e["pairs_decided_late"] for e in frames) == 1
+    assert team.stats.pairs_decided_late == 1 and team.stats.pairs_unscored == 0
+    assert decided.count(first["step"]) == 3  # the late one went to its pair's track too
+
+
 def test_the_budget_probes_for_room_only_after_a_frame_it_finished():
     assert next_budget(24, planned=6, decided=6) == 7
     assert next_budget(24, planned=24, decided=24) == 24  # never past pairs_per_frame

@@ -14,8 +14,9 @@ behind its own observation so that the packets of that step have arrived:
 - then step t + 1 is planned: the schedule (nope.team.schedule) picks teammate pairs
   among the teammates whose packet of that step came, and they wait for the inference
   worker, which takes them after the ego's own pairs, in the room its batch has left
-  (v2x.ego.Ego.submit). Pairs still not decided when their frame is finished are counted
-  as unscored. How many it plans follows what the worker managed (`next_budget`): as
+  (v2x.ego.Ego.submit). A pair whose answer comes back after its frame was finished is
+  still decided, for the frames after it (`pairs_decided_late`); one that never reached
+  the worker is unscored. How many it plans follows what the worker managed (`next_budget`): as
   many as the previous frame decided, or one more when it decided all it planned, at most
   `pairs_per_frame`. A machine too busy for the whole budget spends it on the pairs the
   schedule ranks first (live tracks), not on a queue that goes stale.
@@ -63,8 +64,9 @@ class TeamJob:
 class TeamStats:
     frames: int = 0
     pairs_planned: int = 0
-    pairs_decided: int = 0
-    pairs_unscored: int = 0  # planned, not decided before their frame was finished
+    pairs_decided: int = 0  # in time for their frame
+    pairs_decided_late: int = 0  # after their frame was finished: only later frames see them
+    pairs_unscored: int = 0  # planned, never decided
     team_s: float = 0.0  # the team layer's wall time in the ego process
 
     def as_dict(self) -> dict[str, Any]:
@@ -72,6 +74,7 @@ class TeamStats:
             "frames": self.frames,
             "pairs_planned": self.pairs_planned,
             "pairs_decided": self.pairs_decided,
+            "pairs_decided_late": self.pairs_decided_late,
             "pairs_unscored": self.pairs_unscored,
             "team_s": self.team_s,
         }
@@ -105,6 +108,7 @@ class EgoTeam:
         self.packets: dict[int, dict[int, Packet]] = {}  # step -> teammate -> packet
         self.planned: _Planned | None = None
         self.budget = conf.pairs_per_frame  # this frame's: follows what the worker managed
+        self.late_since_frame = 0  # pairs of finished frames decided since the last frame
         self.stats = TeamStats()
         self.errors = 0
 
@@ -148,22 +152,28 @@ class EgoTeam:
             self.planned.out -= sum(job.step == self.planned.step for job in jobs)
 
     def result(self, job: TeamJob, prediction: Any) -> None:
-        """The worker's prediction on a job: decided, if its frame is still open."""
+        """The worker's prediction on a job: decided. One that comes back after its frame
+        was finished still goes to the pair's track, at its own step (the tracker takes
+        late packets), so that the frames after it have it."""
         started = time.perf_counter()
         planned = self.planned
-        if planned is None or job.step != planned.step:
-            self.stats.pairs_unscored += 1  # its frame was finished before it came back
-            return
-        planned.out -= 1
+        in_time = planned is not None and job.step == planned.step
+        if in_time:
+            planned.out -= 1
         odometry = self.packets.get(job.step, {}).get(job.pair[1])
         odometry = None if odometry is None else odometry.odometry
         try:
             self.team.decide_pair(
                 job.pair, job.step, job.graph_a, job.graph_b, prediction, odometry
             )
-            planned.decided.add(job.pair)
-            self.stats.pairs_decided += 1
+            if in_time:
+                planned.decided.add(job.pair)
+                self.stats.pairs_decided += 1
+            else:
+                self.stats.pairs_decided_late += 1
+                self.late_since_frame += 1
         except Exception as error:  # noqa: BLE001 - the team layer must not end the run
+            self.stats.pairs_unscored += not in_time
             self._error("decide_pair", job.step, error)
         self.stats.team_s += time.perf_counter() - started
 
@@ -202,6 +212,7 @@ class EgoTeam:
     def _finish(self, planned: _Planned, tracker: Tracker, truth) -> None:
         t = planned.step
         self.stats.pairs_unscored += len(planned.jobs)  # never reached the worker
+        late, self.late_since_frame = self.late_since_frame, 0
         began = time.perf_counter()
         try:
             direct = direct_edges(self.ego_id, tracker, t)
@@ -245,6 +256,7 @@ class EgoTeam:
             inconsistent=frame.inconsistent,
             pairs_planned=len(planned.decided) + len(planned.jobs) + planned.out,
             pairs_decided=len(planned.decided),
+            pairs_decided_late=late,  # of earlier frames, decided since the last one
             team_ms=spent * 1e3,
         )
 

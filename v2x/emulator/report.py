@@ -537,7 +537,8 @@ def team_lines(t: dict[str, Any]) -> list[str]:
         f"  team      pose availability {fmt(t['pose_availability'], '.3f')} over "
         f"{t['teammates']} teammates joined to the ego ({fmt(t['poses_through'], '.3f')} "
         f"through others), false poses {fmt(t['false_pose_rate'], '.4f')}; "
-        f"{t['pairs_decided']} of {t['pairs_planned']} teammate pairs decided; team layer "
+        f"{t['pairs_decided']} of {t['pairs_planned']} teammate pairs decided in time, "
+        f"{t.get('pairs_decided_late', 0)} late; team layer "
         f"{fmt(t['team_ms_mean'], '.1f')} ms per frame"
     ]
 

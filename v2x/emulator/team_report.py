@@ -6,8 +6,10 @@ of truly overlapping views joined it to the ego, and the frame's pairs and edges
 figures are nope.team.metrics' (the definitions of `v2x bench team`), pooled over the egos:
 pose_availability over the frames where a teammate was joined to the ego, the
 false-pose rate, the shares of poses direct and through others, and per teammate
-("<ego>/<teammate>"). `pairs_unscored` is what the compute budget planned and the ego
-could not decide in time, the target being under 5 % of those planned. Without team
+("<ego>/<teammate>"). `pairs_decided` were decided in time for their frame,
+`pairs_decided_late` after it (only later frames have them), and `pairs_unscored` is what
+the compute budget planned and the ego never decided, the target being under 5 % of those
+planned. Without team
 events (a run without --team) the section is {"enabled": false}.
 """
 
@@ -27,6 +29,7 @@ class TeamFold:
         self.frames: list[MemberFrame] = []
         self.planned = 0
         self.decided = 0
+        self.decided_late = 0
         self.edges = 0
         self.removed = 0
         self.loops = 0
@@ -59,6 +62,7 @@ class TeamFold:
             )
         self.planned += int(e.get("pairs_planned", 0))
         self.decided += int(e.get("pairs_decided", 0))
+        self.decided_late += int(e.get("pairs_decided_late", 0))
         self.edges += len(e.get("edges", []))
         self.removed += len(e.get("removed", []))
         self.loops += int(e.get("loops", 0))
@@ -75,7 +79,7 @@ class TeamFold:
             f"{by_index[int(k.split('/')[0])]}/{k.split('/')[1]}": v
             for k, v in metrics.pop("per_teammate").items()
         }
-        unscored = self.planned - self.decided
+        unscored = self.planned - self.decided - self.decided_late
         return {
             "enabled": True,
             **metrics,
@@ -83,6 +87,7 @@ class TeamFold:
             "team_frames": self.events,
             "pairs_planned": self.planned,
             "pairs_decided": self.decided,
+            "pairs_decided_late": self.decided_late,
             "pairs_unscored": unscored,
             "unscored_share": unscored / self.planned if self.planned else None,
             "edges_per_frame": self.edges / self.events,
