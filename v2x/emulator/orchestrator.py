@@ -39,7 +39,10 @@ from v2x.emulator.report import LogReader, Report, merge_logs, parts_dir_for, su
 from v2x.outputs import write_text
 from v2x.runtime import Control, EventLog, RunClock, SharedFlag
 
-STOP_TIMEOUT_S = 5.0  # a child gets this long to exit by itself before terminate, then kill
+# A child gets this long to exit by itself before terminate, then kill. An ego needs its
+# last batch, its worker's stop and its Zenoh session's close; with 20 vehicles on 2 cores
+# that took 5.6 s (the session's close alone 3 s).
+STOP_TIMEOUT_S = 10.0
 # Between "all ready" and step 0: liveliness news reaches everyone, and the start-up work
 # that goes on after "ready" settles (with 0.5 s, 20 vehicles on a busy 2-core machine saw
 # the first second of packets take up to 2 s through Zenoh; with a long lead-in, 0.5 s).
