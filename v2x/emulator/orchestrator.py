@@ -38,6 +38,7 @@ from v2x.emulator.options import EmulateOptions
 from v2x.emulator.report import LogReader, Report, merge_logs, parts_dir_for, summary_text
 from v2x.outputs import write_text
 from v2x.runtime import Control, EventLog, RunClock, SharedFlag
+from v2x.world import sensor_kernels
 
 # A child gets this long to exit by itself before terminate, then kill. An ego needs its
 # last batch, its worker's stop and its Zenoh session's close; with 20 vehicles on 2 cores
@@ -123,6 +124,9 @@ class Orchestrator:
 
         o = self.options
         self.log.event("run", run=self.run_id, options=vars(o), pid=os.getpid())
+        # The world's compiled kernels: once here, so that a fresh install does not have
+        # every vehicle compile them at the same time (and later runs load them faster).
+        sensor_kernels.warm()
         if not o.insecure:
             self.secured = self._secure()
         keys = self.secured.keys if self.secured else None

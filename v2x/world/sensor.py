@@ -78,8 +78,10 @@ def segments_blocked(start: np.ndarray, ends: np.ndarray, boxes: np.ndarray) -> 
     (v2x.world.sensor_kernels). Buildings are taller than the camera, so crossing a
     footprint blocks the view.
     """
+    # C-contiguous float64 throughout: one compiled signature, the one warm() loads
+    c = np.ascontiguousarray
     return sensor_kernels.segments_blocked(
-        np.asarray(start, np.float64), np.asarray(ends, np.float64), np.asarray(boxes, np.float64)
+        c(start, np.float64), c(ends, np.float64), c(boxes, np.float64)
     )
 
 
@@ -184,8 +186,9 @@ def visible_objects(
 def occluded_fraction(boxes: np.ndarray, distance: np.ndarray) -> np.ndarray:
     """[K] share of each image box [K x 4] covered by the boxes of nearer objects, on an
     OCCLUSION_SAMPLES x OCCLUSION_SAMPLES grid of points (v2x.world.sensor_kernels)."""
+    c = np.ascontiguousarray  # as in segments_blocked
     return sensor_kernels.occluded_fraction(
-        np.asarray(boxes, np.float64), np.asarray(distance, np.float64), OCCLUSION_SAMPLES
+        c(boxes, np.float64), c(distance, np.float64), OCCLUSION_SAMPLES
     )
 
 

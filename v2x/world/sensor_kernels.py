@@ -63,3 +63,11 @@ def segments_blocked(start, ends, boxes):
                 blocked[k] = True
                 break
     return blocked
+
+
+def warm() -> None:
+    """Compile (or load from the cache) both kernels for the argument types the sensor
+    passes, before processes that need them start."""
+    box = np.array([[0.0, 0.0, 1.0, 1.0]])
+    occluded_fraction(box, np.ones(1), 5)
+    segments_blocked(np.zeros(2), np.ones((1, 2)), np.array([[0.0, 0.0, 1.0, 1.0, 1.0]]))
