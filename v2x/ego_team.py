@@ -16,10 +16,10 @@ behind its own observation so that the packets of that step have arrived:
   worker, which takes them after the ego's own pairs, in the room its batch has left
   (v2x.ego.Ego.submit). A pair whose answer comes back after its frame was finished is
   still decided, for the frames after it (`pairs_decided_late`); one that never reached
-  the worker is unscored. How many it plans follows what the worker managed (`next_budget`): as
-  many as the previous frame decided, or one more when it decided all it planned, at most
-  `pairs_per_frame`. A machine too busy for the whole budget spends it on the pairs the
-  schedule ranks first (live tracks), not on a queue that goes stale.
+  the worker is unscored. How many it plans follows what the worker managed
+  (`next_budget`): as many as the previous frame decided, or one more when it decided all
+  it planned, at most `pairs_per_frame`. A machine too busy for the whole budget spends
+  it on the pairs the schedule ranks first (live tracks), not on a queue that goes stale.
 
 Every packet's odometry feeds its sender's own tracks (TeamEgo.teammate_odometry), and
 every decision on the ego's own pairs is evidence for or against the ego's track

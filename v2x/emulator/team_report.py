@@ -9,8 +9,7 @@ false-pose rate, the shares of poses direct and through others, and per teammate
 ("<ego>/<teammate>"). `pairs_decided` were decided in time for their frame,
 `pairs_decided_late` after it (only later frames have them), and `pairs_unscored` is what
 the compute budget planned and the ego never decided, the target being under 5 % of those
-planned. Without team
-events (a run without --team) the section is {"enabled": false}.
+planned. Without team events (a run without --team) the section is {"enabled": false}.
 """
 
 from __future__ import annotations
