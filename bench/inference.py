@@ -121,6 +121,14 @@ def synthetic_pair(rng: np.random.Generator, n: int, dim: int, shared: float = 0
     return graphs[0], graphs[1]
 
 
+def synthetic_batch(model, rng: np.random.Generator, n: int, count: int) -> dict:
+    """`count` synthetic pairs of n nodes (synthetic_pair), collated for the model."""
+    from nope.batch import collate_graphs
+
+    pairs = [synthetic_pair(rng, n, model.conf.input_dim) for _ in range(count)]
+    return collate_graphs([e for e, _ in pairs], [m for _, m in pairs], model.conf.max_nodes)
+
+
 def timed(call, batches: list, per_call: int, min_seconds: float) -> dict[str, float]:
     """Pairs per second of `call(batch)` cycling over `batches`, after one warm-up call."""
     call(batches[0])
@@ -217,12 +225,10 @@ def compute_bound(model, n: int, dims: tuple[int, ...], seed: int, peak: float) 
     products only: the elementwise work, softmax and the geometric matcher come on top)."""
     import torch
 
-    from nope.batch import collate_graphs
     from nope.model import NOPE
 
-    rng = np.random.default_rng(seed)
-    pairs = [synthetic_pair(rng, n, model.conf.input_dim) for _ in range(4)]
-    data = collate_graphs([e for e, _ in pairs], [m for _, m in pairs], model.conf.max_nodes)
+    pairs = 4
+    data = synthetic_batch(model, np.random.default_rng(seed), n, pairs)
     out = {}
     for dim in (model.conf.dim, *[d for d in dims if d != model.conf.dim]):
         net = model if dim == model.conf.dim else NOPE({**model.conf.__dict__, "dim": dim})
@@ -230,9 +236,9 @@ def compute_bound(model, n: int, dims: tuple[int, ...], seed: int, peak: float) 
         with torch.no_grad():
             g = net.stack(data)
             h = net.encode(g)
-            encoder = _mflop(partial(net.encode, g), len(pairs))
-            assign = _mflop(partial(net.assign, h, g, n, n), len(pairs))
-            pose = _mflop(partial(net.regress_pose, h, g), len(pairs))
+            encoder = _mflop(partial(net.encode, g), pairs)
+            assign = _mflop(partial(net.assign, h, g, n, n), pairs)
+            pose = _mflop(partial(net.regress_pose, h, g), pairs)
         out[str(dim)] = {
             "encoder_mflop": encoder,
             "high_level_mflop": encoder + assign,
@@ -245,11 +251,9 @@ def compute_bound(model, n: int, dims: tuple[int, ...], seed: int, peak: float) 
 def products_at_target(model, batch: int, seconds: float, seed: int, peak: float) -> dict:
     """bench.matrix_products on `batch` synthetic pairs of TARGET_MAX_NODES nodes."""
     from bench.matrix_products import products_alone
-    from nope.batch import collate_graphs
 
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(TARGET_MAX_NODES, 1)))
-    pairs = [synthetic_pair(rng, TARGET_MAX_NODES, model.conf.input_dim) for _ in range(batch)]
-    data = collate_graphs([e for e, _ in pairs], [m for _, m in pairs], model.conf.max_nodes)
+    data = synthetic_batch(model, rng, TARGET_MAX_NODES, batch)
     return products_alone(model, data, batch, max(seconds, 0.1), peak)
 
 
