@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -70,14 +70,7 @@ class TeamStats:
     team_s: float = 0.0  # the team layer's wall time in the ego process
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "frames": self.frames,
-            "pairs_planned": self.pairs_planned,
-            "pairs_decided": self.pairs_decided,
-            "pairs_decided_late": self.pairs_decided_late,
-            "pairs_unscored": self.pairs_unscored,
-            "team_s": self.team_s,
-        }
+        return asdict(self)
 
 
 @dataclass
