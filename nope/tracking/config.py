@@ -57,6 +57,16 @@ class TrackerConfig:
     # 2 m gave the same false-track rate on validation and lower overlap accuracy).
     max_position_sigma_m: float = 3.0
     max_yaw_sigma_deg: float = 15.0  # ... or whose yaw sigma exceeds this
+    # The position bound for a tentative track. A fix of three or four distant objects can
+    # be less certain than 3 m, and several of them, fused, are not; at 3 m such a track
+    # ended at its first frame. With the decisions of nope.tracking.decisions, on the 300
+    # training tracks of tracks8080 and the validation set of seed 4242 (train / val):
+    #   3 m:  overlap accuracy 0.881 / 0.892, pose availability 0.980 / 0.968
+    #   6 m:  overlap accuracy 0.885 / 0.900, pose availability 0.979 / 0.967
+    #   10 m: overlap accuracy 0.887 / 0.900, pose availability 0.976 / 0.966
+    # with the same NDA (0.978) and false-track rates (0.04 / 0.21 %). A yaw bound of 30
+    # deg instead of 15 changed nothing.
+    tentative_max_position_sigma_m: float = 6.0
 
     # Odometry: what the tracker assumes of every vehicle's odometer (the world's model),
     # and the horizon over which its constant errors (wheel scale, gyro bias) are spread

@@ -3,9 +3,10 @@
 The single-frame method (nope.predict) decides from the pair alone. With a track:
 
 - the matcher's pose, with the covariance its inliers give (`matcher_fix`), goes to the
-  tracker; a fix the tracker accepts is an overlap, and a fix it rejects as inconsistent
-  with a confident track is a look-alike alignment: no overlap;
-- without a fix, prior-guided matching: under the predicted pose and covariance of a
+  tracker; a fix the tracker accepts is an overlap;
+- without a fix, or with one that a confident track rejects (a look-alike alignment, which
+  says nothing of the true objects the views may still share), prior-guided matching:
+  under the predicted pose and covariance of a
   confident track, or of a tentative one with `guided_min_fixes` consistent fixes,
   a correspondence the prior allows (`gate_correspondences`) with a match probability of
   at least `guided_min_probability` confirms overlap, so that a single shared object can,
@@ -48,11 +49,13 @@ CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
 class TrackedDecisions:
     """How the tracked method decides; chosen on training towns, never on the test split."""
 
-    # A gated correspondence this likely confirms overlap. Chosen on 100 training tracks of
+    # A gated correspondence this likely confirms overlap. On 100 training tracks of
     # tracks8080 (seed 8080): tracked overlap accuracy 0.773 without prior-guided matching,
-    # 0.871 at 0.3, 0.880 at 0.2, 0.891 at 0.05, the same NDA (0.981 to 0.983); below 0.05
-    # the figures stay within 0.001.
-    guided_min_probability: float = 0.05
+    # 0.871 at 0.3, 0.880 at 0.2, 0.891 at 0.05, the same NDA (0.981 to 0.983). Since a
+    # rejected fix falls back on the prior too, on its 300 training tracks and the
+    # validation set of seed 4242 (train / validation): 0.877 / 0.889 at 0.05, 0.880 /
+    # 0.891 at 0.02 and 0.881 / 0.892 at 0.01, NDA 0.978 / 0.979 to 0.978 / 0.978.
+    guided_min_probability: float = 0.01
     # A tentative track with this many consistent fixes gates correspondences too, though
     # it gives no pose yet. 3, chosen with the confirmation of TrackerConfig on the 300
     # training tracks of tracks8080 and the validation set of seed 4242: overlap accuracy
@@ -154,9 +157,9 @@ class TrackedEgo:
         fix = matcher_fix(ego, mate, prediction, self.noise_conf)
         outcome = self.tracker.receive(teammate, step, odometry=mate_odometry, fix=fix)
         guided = False
-        if fix is not None:
-            overlap = outcome in ACCEPTED or not confident_before
-        else:
+        if fix is not None and (outcome in ACCEPTED or not confident_before):
+            overlap = True
+        else:  # no fix, or one a confident track rejected: what does the prior allow?
             guided = prior is not None and guided_overlap(
                 ego,
                 mate,

@@ -20,8 +20,8 @@ Rules (the thresholds are TrackerConfig's):
 - **End.** At a frame, a track ends (*dropped*) when its teammate left (`Tracker.leave`)
   or its keeper ended it (`Tracker.end`),
   when no packet came for `max_packet_gap_s` (silent), when its position sigma exceeds
-  `max_position_sigma_m` or its yaw sigma `max_yaw_sigma_deg` at its newest packet
-  (uncertain), or when it is
+  `max_position_sigma_m` (`tentative_max_position_sigma_m` while tentative) or its yaw
+  sigma `max_yaw_sigma_deg` at its newest packet (uncertain), or when it is
   still tentative `tentative_timeout_s` after its last fix (unconfirmed).
 - **Packets.** A packet of a step between two variables (late) is inserted at its own
   step. A packet older than the window, or than the track's first variable, is too late
@@ -298,6 +298,12 @@ class Track:
         position = float(np.sqrt(max(np.linalg.eigvalsh(covariance[:2, :2]))))
         return position, float(np.degrees(np.sqrt(covariance[2, 2])))
 
+    def _too_uncertain(self, position_sigma: float, yaw_sigma_deg: float) -> bool:
+        c = self.conf
+        tentative = self.state is TrackState.TENTATIVE
+        bound = c.tentative_max_position_sigma_m if tentative else c.max_position_sigma_m
+        return position_sigma > bound or yaw_sigma_deg > c.max_yaw_sigma_deg
+
     def report(self, step: int) -> TrackEstimate | None:
         """The track at frame `step`, after the rules that end it or make it coast; None
         when the track has no variable at or before `step`."""
@@ -313,7 +319,7 @@ class Track:
             reason = DropReason.ENDED
         elif step - self.last_packet_step > c.steps(c.max_packet_gap_s):
             reason = DropReason.SILENT
-        elif position_sigma > c.max_position_sigma_m or yaw_sigma_deg > c.max_yaw_sigma_deg:
+        elif self._too_uncertain(position_sigma, yaw_sigma_deg):
             reason = DropReason.UNCERTAIN
         elif self.state is TrackState.TENTATIVE and step - self.last_fix_step > c.steps(
             c.tentative_timeout_s
