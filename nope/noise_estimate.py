@@ -157,6 +157,14 @@ def residual_samples(
     )
 
 
+def warm() -> None:
+    """Load (or, after an install, compile) the refit's kernels for the arrays this module
+    gives them, which differ from the matcher's: a process calls it before its real time
+    starts, so that its first verified pair does not stall it (an ego skipped 30 pairs)."""
+    mate = np.array([[10.0, 0.0, 1.0], [12.0, 5.0, 1.0], [20.0, -4.0, 1.5], [15.0, 2.0, 0.5]])
+    residual_samples(mate + [1.0, 0.5, 0.0], mate, np.array([1.0, 0.5, 0, 1, 0, 0, 0]), None)
+
+
 def robust_sigma(
     squared: np.ndarray, known: np.ndarray, scale: np.ndarray, bounds: tuple[float, float]
 ) -> float:

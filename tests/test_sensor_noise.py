@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from codec import DecodeError, decode, encode, smallest_packet_size
-from nope import geomatch
+from nope import geomatch, noise_estimate
+from nope import geometry_kernels as kernels
 from nope.dataset import Dataset, DatasetError
 from nope.graph import ObservationGraph
 from nope.noise_estimate import NoiseEstimator, residual_samples, robust_sigma
@@ -254,3 +255,18 @@ def test_pairs_of_too_few_matches_give_no_samples():
     ego, mate, pose = next(_pairs(SensorNoise(0.05, 0.3), 1, seed=4))
     estimator.add(residual_samples(ego[:4], mate[:4], pose, SensorNoise(0.05, 0.3)))
     assert estimator.num_samples == 4
+
+
+def test_warm_compiles_every_kernel_signature_an_estimate_needs():
+    """An ego calls warm() before real time: its first verified pair then compiles nothing."""
+
+    def signatures() -> dict[str, set]:
+        jitted = {n: f for n, f in vars(kernels).items() if hasattr(f, "signatures")}
+        return {name: set(f.signatures) for name, f in jitted.items()}
+
+    noise_estimate.warm()
+    compiled = signatures()
+    assert compiled["refit_planar"]
+    ego, mate, pose = next(_pairs(SensorNoise(0.10, 0.3), 1, seed=3))
+    residual_samples(ego.astype(np.float32), mate.astype(np.float32), pose, SensorNoise(0.05, 0.3))
+    assert signatures() == compiled

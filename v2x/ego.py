@@ -58,6 +58,7 @@ import zenoh
 from codec import DecodeError, Packet, decode
 from codec.envelope import Rejected
 from codec.principals import ego_name
+from nope import noise_estimate
 from nope.graph import ObservationGraph
 from nope.noise_estimate import NoiseEstimates
 from nope.pose import relative_pose
@@ -551,6 +552,7 @@ def run_ego(config: EgoConfig, control: Control) -> None:
         worker.wait_ready(
             WORKER_START_TIMEOUT_S, on_status=lambda text: control.report("status", log.proc, text)
         )
+        noise_estimate.warm()  # the ego's own kernels, before real time
         credentials = None
         if config.keys is not None:
             credentials = credentials_for(config.keys, ego_name(config.vehicle))
