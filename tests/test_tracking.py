@@ -228,18 +228,37 @@ def test_a_tentative_track_is_replaced_by_an_inconsistent_fix():
     assert position_error(estimates[10], drive.truth(10)) < 0.2
 
 
-def test_a_contradicted_track_restarts_from_the_latest_fix():
+def test_a_contradicted_track_gives_way_to_the_challenger_its_rejected_fixes_confirm():
     drive = make_drive(seed=3, steps=50)
     # From step 20 on the matcher keeps reporting the teammate 10 m to the side.
     wrong = {s: look_alike(drive, s) for s in range(20, 50)}
-    conf = TrackerConfig()
+    confirm = TrackerConfig().confirm_fixes
     _, estimates, outcomes = run(drive, replace_fix=wrong)
-    limit = conf.max_rejections_in_row
-    assert [outcomes[s] for s in range(20, 19 + limit)] == [PacketOutcome.REJECTED] * (limit - 1)
-    assert outcomes[19 + limit] is PacketOutcome.STARTED
-    assert estimates[19 + limit].state is TrackState.TENTATIVE
-    assert estimates[49].state is TrackState.CONFIRMED
+    assert [outcomes[s] for s in range(20, 19 + confirm)] == [PacketOutcome.REJECTED] * (
+        confirm - 1
+    )
+    assert all(estimates[s].confident for s in range(20, 19 + confirm))  # the old track
+    assert position_error(estimates[18 + confirm], drive.truth(18 + confirm)) < 0.2
+    assert outcomes[19 + confirm] is PacketOutcome.REPLACED  # the challenger's 5th fix
+    assert estimates[19 + confirm].state is TrackState.CONFIRMED
     assert position_error(estimates[49], wrong[49].pose) < 0.2
+
+
+def test_look_alikes_that_disagree_with_one_another_never_end_a_coasting_track():
+    drive = make_drive(seed=3, steps=120)
+    # The views part at step 20; from then on the matcher now and then aligns look-alikes,
+    # each time somewhere else (5 to 40 m off).
+    rng = np.random.default_rng(30)
+    stray = {}
+    for s in range(24, 120, 4):
+        offset = rng.uniform(5.0, 40.0) * np.array([np.cos(a := rng.uniform(0, 6.3)), np.sin(a)])
+        stray[s] = Fix(drive.truth(s) + [*offset, 0.0], FIX_COVARIANCE, num_inliers=4)
+    _, estimates, outcomes = run(drive, fixes=lambda s: s < 20 or s in stray, replace_fix=stray)
+    assert [outcomes[s] for s in stray] == [PacketOutcome.REJECTED] * len(stray)
+    assert all(estimates[s].state is TrackState.COASTING for s in range(24, 120))
+    _, without, _ = run(drive, fixes=lambda s: s < 20)  # no fix at all after step 19
+    for s in range(24, 120):  # the same track, as if the look-alikes had not come
+        np.testing.assert_allclose(estimates[s].pose, without[s].pose, atol=1e-9)
 
 
 def test_one_fix_with_many_inliers_confirms_at_once():

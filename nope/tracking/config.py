@@ -46,8 +46,14 @@ class TrackerConfig:
     confirm_fixes: int = 5
     confirm_inliers: int = 12
     tentative_timeout_s: float = 1.0  # a tentative track without a new fix for this long ends
-    # A track that rejects this many fixes in a row, with none accepted between, was wrong
-    # (or the teammate jumped): it ends and the latest fix starts a new one.
+    # A tentative track that rejects this many fixes in a row, with none accepted between,
+    # was wrong: it ends and the latest fix starts a new one. (A confident track yields only
+    # to a challenger its rejected fixes confirm: nope.tracking.track, "Challenge". With
+    # that rule instead of this one for confident tracks too, on the 300 training tracks of
+    # tracks8080 and the validation set of seed 4242, train / validation: pose
+    # availability 0.994 / 0.982 instead of 0.979 / 0.967, overlap accuracy 0.887 / 0.901
+    # instead of 0.885 / 0.900, NDA 0.981 / 0.979 instead of 0.978 / 0.978, the same
+    # false-track rates.)
     max_rejections_in_row: int = 5
 
     # Coasting and dropping

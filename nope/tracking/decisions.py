@@ -41,7 +41,7 @@ from nope.tracking.gating import gate_correspondences
 from nope.tracking.track import PacketOutcome, TrackEstimate, TrackState
 from nope.tracking.tracker import Tracker
 
-ACCEPTED = (PacketOutcome.STARTED, PacketOutcome.ACCEPTED)
+ACCEPTED = (PacketOutcome.STARTED, PacketOutcome.ACCEPTED, PacketOutcome.REPLACED)
 CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
 
 

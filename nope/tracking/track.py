@@ -12,8 +12,14 @@ Rules (the thresholds are TrackerConfig's):
   first included), or at once by a fix with `confirm_inliers` inliers or more.
 - **Restart.** A fix inconsistent with a tentative track that has a single fix replaces it
   (one fix against one fix: the newer one wins). `max_rejections_in_row` rejected fixes in
-  a row, with none accepted between, end any track (contradicted) and the latest starts a
-  new tentative one.
+  a row, with none accepted between, end a tentative track and the latest starts a new
+  one.
+- **Challenge.** A fix that a confident (confirmed or coasting) track rejects starts a
+  *challenger*, a tentative track kept beside it under the same rules, which the later
+  rejected fixes feed. The challenger replaces the confident track once those fixes
+  confirm it, and takes its place if the track ends otherwise. A confident track never
+  yields to fixes that do not agree with one another: while its views do not overlap,
+  the fixes it gets are look-alike alignments, which rarely agree five times.
 - **Coast.** A confirmed track without an accepted fix for `coast_after_s` is *coasting*:
   the packets' odometry still carries it, its covariance grows, and a consistent fix makes
   it confirmed again.
@@ -62,6 +68,8 @@ class TrackState(str, Enum):
 
 class PacketOutcome(str, Enum):
     STARTED = "started"  # its fix started a new tentative track
+    # its fix confirmed a challenger, which replaced the confident track it contradicted
+    REPLACED = "replaced"
     ACCEPTED = "accepted"  # its fix was consistent and fused
     REJECTED = "rejected"  # its fix was inconsistent with the prediction: not fused
     NO_FIX = "no_fix"  # no fix: its odometry carried the track
@@ -279,8 +287,11 @@ class Track:
             return PacketOutcome.ACCEPTED, (mean, covariance)
         self.rejected_fixes += 1
         self.rejections_in_row += 1
-        single = self.state is TrackState.TENTATIVE and self.accepted_fixes == 1
-        if single or self.rejections_in_row >= self.conf.max_rejections_in_row:
+        # A tentative track gives way to the fixes that contradict it; a confident one only
+        # to a challenger that they confirm (Tracker).
+        tentative = self.state is TrackState.TENTATIVE
+        single = tentative and self.accepted_fixes == 1
+        if single or (tentative and self.rejections_in_row >= self.conf.max_rejections_in_row):
             self._start(step, odometry, fix)
             return PacketOutcome.STARTED, None
         if self.frame_fix is None:

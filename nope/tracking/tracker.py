@@ -28,6 +28,8 @@ from nope.tracking.fixes import Fix
 from nope.tracking.motion import Twist, measured_motion
 from nope.tracking.track import PacketOutcome, Track, TrackEstimate, TrackState
 
+CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
+
 
 class Tracker:
     """Tracks of the ego's teammates."""
@@ -36,6 +38,8 @@ class Tracker:
         self.conf = conf or TrackerConfig()
         self.ego = EgoDeadReckoning(self.conf)
         self._tracks: dict[Hashable, Track] = {}
+        # A tentative track beside a confident one, from the fixes that one rejects
+        self._challengers: dict[Hashable, Track] = {}
         self._readings: dict[Hashable, Odometry] = {}  # every teammate's newest odometry
 
     @property
@@ -87,7 +91,31 @@ class Tracker:
                 teammate, self.conf, self.ego, step, odometry, fix, twist
             )
             return PacketOutcome.STARTED
-        return track.receive(step, odometry, fix)
+        confident = track.state in CONFIDENT
+        outcome = track.receive(step, odometry, fix)
+        if confident and (outcome is PacketOutcome.REJECTED or teammate in self._challengers):
+            rejected = fix if outcome is PacketOutcome.REJECTED else None
+            return self._challenge(teammate, step, odometry, rejected) or outcome
+        return outcome
+
+    def _challenge(
+        self, teammate: Hashable, step: int, odometry: Odometry | None, fix: Fix | None
+    ) -> PacketOutcome | None:
+        """The packet for the challenger of a confident track, with the fix that track
+        rejected (or None); REPLACED when the challenger, confirmed, takes its place."""
+        challenger = self._challengers.get(teammate)
+        if challenger is None:
+            if fix is None:
+                return None
+            twist = self._tracks[teammate].twist  # the teammate's, whatever the track
+            challenger = Track(teammate, self.conf, self.ego, step, odometry, fix, twist)
+            self._challengers[teammate] = challenger
+        else:
+            challenger.receive(step, odometry, fix)
+        if challenger.state is not TrackState.CONFIRMED:
+            return None
+        self._tracks[teammate] = self._challengers.pop(teammate)
+        return PacketOutcome.REPLACED
 
     def _twist(self, before: Odometry | None, now: Odometry | None) -> Twist | None:
         """The teammate's twist from its packet before the one that starts its track, so that
@@ -114,6 +142,7 @@ class Tracker:
         track = self._tracks.get(teammate)
         if track is not None:
             track.left = True
+        self._challengers.pop(teammate, None)
         self._readings.pop(teammate, None)
 
     def end(self, teammate: Hashable) -> None:
@@ -121,6 +150,7 @@ class Tracker:
         track = self._tracks.get(teammate)
         if track is not None:
             track.ended = True
+        self._challengers.pop(teammate, None)
 
     def estimate(self, teammate: Hashable, step: int) -> TrackEstimate | None:
         """One teammate's track at frame `step` (which must have ego odometry), after the
@@ -130,8 +160,17 @@ class Tracker:
             raise ValueError(f"no ego odometry of step {step}")
         track = self._tracks.get(teammate)
         estimate = None if track is None else track.report(step)
+        challenger = self._challengers.pop(teammate, None)
+        if challenger is not None:
+            challenger.report(step)  # its own end rules
+            if challenger.state is TrackState.DROPPED:
+                challenger = None
         if estimate is not None and estimate.state is TrackState.DROPPED:
             del self._tracks[teammate]
+            if challenger is not None:  # it takes the place of the track that ended
+                self._tracks[teammate] = challenger
+        elif challenger is not None and track is not None:
+            self._challengers[teammate] = challenger
         return estimate
 
     def frame(self, step: int) -> list[TrackEstimate]:
@@ -141,6 +180,7 @@ class Tracker:
             raise ValueError(f"no ego odometry of step {step}")
         found = [self.estimate(teammate, step) for teammate in list(self._tracks)]
         estimates = [e for e in found if e is not None]
-        oldest = [track.graph.steps[0] for track in self._tracks.values()]
+        tracks = [*self._tracks.values(), *self._challengers.values()]
+        oldest = [track.graph.steps[0] for track in tracks]
         self.ego.forget_before(min([step - self.conf.window_steps, *oldest]))
         return estimates
