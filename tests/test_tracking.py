@@ -246,11 +246,11 @@ def test_a_contradicted_track_gives_way_to_the_challenger_its_rejected_fixes_con
 
 def test_look_alikes_that_disagree_with_one_another_never_end_a_coasting_track():
     drive = make_drive(seed=3, steps=120)
-    # The views part at step 20; from then on the matcher now and then aligns look-alikes,
-    # each time somewhere else (5 to 40 m off).
+    # The views part at step 20; from then on the matcher now and then (every 1.2 s) aligns
+    # look-alikes, each time somewhere else (5 to 40 m off).
     rng = np.random.default_rng(30)
     stray = {}
-    for s in range(24, 120, 4):
+    for s in range(24, 120, 12):
         offset = rng.uniform(5.0, 40.0) * np.array([np.cos(a := rng.uniform(0, 6.3)), np.sin(a)])
         stray[s] = Fix(drive.truth(s) + [*offset, 0.0], FIX_COVARIANCE, num_inliers=4)
     _, estimates, outcomes = run(drive, fixes=lambda s: s < 20 or s in stray, replace_fix=stray)

@@ -47,14 +47,21 @@ class TrackerConfig:
     confirm_inliers: int = 12
     tentative_timeout_s: float = 1.0  # a tentative track without a new fix for this long ends
     # A tentative track that rejects this many fixes in a row, with none accepted between,
-    # was wrong: it ends and the latest fix starts a new one. (A confident track yields only
-    # to a challenger its rejected fixes confirm: nope.tracking.track, "Challenge". With
-    # that rule instead of this one for confident tracks too, on the 300 training tracks of
-    # tracks8080 and the validation set of seed 4242, train / validation: pose
-    # availability 0.994 / 0.982 instead of 0.979 / 0.967, overlap accuracy 0.887 / 0.901
-    # instead of 0.885 / 0.900, NDA 0.981 / 0.979 instead of 0.978 / 0.978, the same
-    # false-track rates.)
+    # was wrong: it ends and the latest fix starts a new one. A confident one gives way to
+    # its challenger (nope.tracking.track, "Challenge"). Rejections count in a row only
+    # within the window of each other: while a confident track coasts, look-alike fixes
+    # trickle in, and before the window five of them spread over 10 s ended a right track
+    # in an emulation of 8 vehicles. On the 300 training tracks of tracks8080 and the
+    # validation set of seed 4242 (train / validation), against the earlier rule (any five
+    # rejections in a row end any track):
+    #   pose availability 0.989 / 0.974 instead of 0.979 / 0.967
+    #   overlap accuracy 0.885 / 0.900, NDA 0.979 / 0.978, as before
+    #   the same false-track rates (0.04 / 0.21 %)
+    # Without a window, and for confident tracks only the challenger's confirmation: 0.994
+    # / 0.982, but in `v2x bench team` at 16 vehicles a false-pose rate of 0.61 % instead
+    # of 0.15 % (wrong tracks held on longer).
     max_rejections_in_row: int = 5
+    rejection_window_s: float = 1.0  # ... each within this of the one before
 
     # Coasting and dropping
     coast_after_s: float = 0.25  # a confirmed track without an accepted fix this long coasts

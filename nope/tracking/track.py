@@ -12,14 +12,14 @@ Rules (the thresholds are TrackerConfig's):
   first included), or at once by a fix with `confirm_inliers` inliers or more.
 - **Restart.** A fix inconsistent with a tentative track that has a single fix replaces it
   (one fix against one fix: the newer one wins). `max_rejections_in_row` rejected fixes in
-  a row, with none accepted between, end a tentative track and the latest starts a new
-  one.
+  a row (none accepted between, none more than `rejection_window_s` after the one before)
+  end a tentative track, and the latest starts a new one.
 - **Challenge.** A fix that a confident (confirmed or coasting) track rejects starts a
   *challenger*, a tentative track kept beside it under the same rules, which the later
-  rejected fixes feed. The challenger replaces the confident track once those fixes
-  confirm it, and takes its place if the track ends otherwise. A confident track never
-  yields to fixes that do not agree with one another: while its views do not overlap,
-  the fixes it gets are look-alike alignments, which rarely agree five times.
+  rejected fixes feed. The challenger takes the confident track's place when those fixes
+  confirm it, when they come `max_rejections_in_row` in a row, or when the track ends
+  otherwise. Look-alike fixes that trickle in while the views do not overlap, and do not
+  agree with one another, therefore never end a confident track.
 - **Coast.** A confirmed track without an accepted fix for `coast_after_s` is *coasting*:
   the packets' odometry still carries it, its covariance grows, and a consistent fix makes
   it confirmed again.
@@ -68,7 +68,7 @@ class TrackState(str, Enum):
 
 class PacketOutcome(str, Enum):
     STARTED = "started"  # its fix started a new tentative track
-    # its fix confirmed a challenger, which replaced the confident track it contradicted
+    # its fix made the challenger take the place of the confident track it contradicted
     REPLACED = "replaced"
     ACCEPTED = "accepted"  # its fix was consistent and fused
     REJECTED = "rejected"  # its fix was inconsistent with the prediction: not fused
@@ -139,6 +139,8 @@ class Track:
         confirmed = fix.num_inliers >= self.conf.confirm_inliers
         self.state = TrackState.CONFIRMED if confirmed else TrackState.TENTATIVE
         self.accepted_fixes, self.rejected_fixes, self.rejections_in_row = 1, 0, 0
+        self.last_rejection_step = step
+        self.contradicted = False  # a confident track that rejected fixes in a row
         self.last_fix_step = step
         self.frame_fix: bool | None = True
 
@@ -286,12 +288,19 @@ class Track:
                 self.state = TrackState.CONFIRMED
             return PacketOutcome.ACCEPTED, (mean, covariance)
         self.rejected_fixes += 1
+        if step - self.last_rejection_step > self.conf.steps(self.conf.rejection_window_s):
+            self.rejections_in_row = 0  # rejections that far apart are not in a row
         self.rejections_in_row += 1
-        # A tentative track gives way to the fixes that contradict it; a confident one only
-        # to a challenger that they confirm (Tracker).
+        self.last_rejection_step = step
+        # A tentative track gives way to the fixes that contradict it; a confident one to
+        # its challenger (Tracker), which they confirm or which takes its place when they
+        # come in a row.
         tentative = self.state is TrackState.TENTATIVE
         single = tentative and self.accepted_fixes == 1
-        if single or (tentative and self.rejections_in_row >= self.conf.max_rejections_in_row):
+        in_row = self.rejections_in_row >= self.conf.max_rejections_in_row
+        if in_row and not tentative:
+            self.contradicted = True
+        elif single or in_row:
             self._start(step, odometry, fix)
             return PacketOutcome.STARTED, None
         if self.frame_fix is None:

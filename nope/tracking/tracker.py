@@ -112,7 +112,7 @@ class Tracker:
             self._challengers[teammate] = challenger
         else:
             challenger.receive(step, odometry, fix)
-        if challenger.state is not TrackState.CONFIRMED:
+        if challenger.state is not TrackState.CONFIRMED and not self._tracks[teammate].contradicted:
             return None
         self._tracks[teammate] = self._challengers.pop(teammate)
         return PacketOutcome.REPLACED
