@@ -19,6 +19,7 @@ from bench import (
     rate_distortion,
     tau_figure,
     tracking,
+    tracking_ceiling,
 )
 from nope.dataset import Dataset
 from v2x.over_codec import codebook_to_state, fit_codebook
@@ -365,3 +366,18 @@ def test_robustness(tmp_path):
     assert sum(b["pairs"] for b in frames["declared up"]["methods"]["shipped"]["tilt_bins"]) > 0
     for name in ("robustness.png", "robustness-declarations.png"):
         assert cv2.imread(str(tmp_path / name)) is not None
+
+
+def test_tracking_ceiling(tmp_path, tracks_dataset, small_dataset):
+    """Oracle trackers bound what memory adds to the overlap decision."""
+    argv = ["--data", str(tracks_dataset), "--out", str(tmp_path), "--quick"]
+    assert tracking_ceiling.main(argv) == 0
+    found = json.loads((tmp_path / "tracking_ceiling.json").read_text())
+    assert found["frames"] == 3 * 30 and found["split"] == "train"
+    assert all(0.0 <= v <= 1.0 for v in found["overlap_accuracy"].values())
+    # Needing more shared objects before a first fix can only miss more frames.
+    ceilings = [found["ceiling_if_k_shared_objects_are_needed_first"][str(k)] for k in (2, 3, 4, 5)]
+    assert ceilings == sorted(ceilings, reverse=True)
+    pairs = tmp_path / "pairs"
+    assert tracking_ceiling.main(["--data", str(small_dataset), "--out", str(pairs)]) == 1
+    assert not (pairs / "tracking_ceiling.json").exists()

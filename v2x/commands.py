@@ -28,6 +28,7 @@ BENCHMARKS = {
     "netns": "bench.netns_bench",
     "packet-size": "bench.packet_size",
     "ceiling": "bench.ceiling",
+    "tracking-ceiling": "bench.tracking_ceiling",
     "rate-distortion": "bench.rate_distortion",
     "sweep": "bench.emulation_sweep",
     "inference": "bench.inference",
