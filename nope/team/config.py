@@ -41,9 +41,15 @@ class TeamConfig:
     # after 20, 0.818 / 0.0003 and 0.699 / 0. (5 fixes and 10 decisions: 0.815 / 0.088.)
     contradiction_min_covisible: int = 3
     contradiction_frames: int = 20
-    # A pose reached through others is given only while it is this certain (the same
-    # limits as a track's: nope.tracking.TrackerConfig).
-    max_position_sigma_m: float = 3.0
+    # A pose of the team's graph is given only while it is this certain. The graph's
+    # covariances are optimistic (its edges share odometry noise, and long coasts drift
+    # past their ellipses): with a track's 3 m, poses reached through others 5 to 6 m
+    # off were given. Chosen on towns of `v2x bench team --seed 5100` and `--seed 3100`
+    # (never the bench's default seeds): false-pose rate at 8 / 16 vehicles, 3 m:
+    # 0 / 5.1 % and 19 / 1.5 %; 1.5 m: 0 / 1.7 % and 9.1 / 0 %, with the same
+    # availability (0.608 / 0.503 and 0.848 / 0.749); 1 m: 0 / 0 and 6.2 / 0 %, but
+    # availability 0.719 instead of 0.749 at 16 vehicles on the second.
+    max_position_sigma_m: float = 1.5
     max_yaw_sigma_deg: float = 15.0
 
     def validate(self) -> None:
