@@ -59,7 +59,7 @@ class TrackerConfig:
     #   the same false-track rates (0.04 / 0.21 %)
     # Without a window, and for confident tracks only the challenger's confirmation: 0.994
     # / 0.982, but in `v2x bench team` at 16 vehicles a false-pose rate of 0.61 % instead
-    # of 0.15 % (wrong tracks held on longer).
+    # of 0.15 % (wrong tracks held on longer; the team's bound on a pose's sigma was 3 m).
     max_rejections_in_row: int = 5
     rejection_window_s: float = 1.0  # ... each within this of the one before
 
