@@ -41,14 +41,8 @@ from nope.team.edges import DIRECT, RELAYED, Edge
 from nope.team.pose_graph import TeamPose, solve
 from nope.team.schedule import Pair, PairSchedule
 from nope.tracking import Tracker, TrackerConfig
-from nope.tracking.decisions import (
-    ACCEPTED,
-    CONFIDENT,
-    FrameDecision,
-    TrackedDecisions,
-    TrackedEgo,
-)
-from nope.tracking.track import TrackEstimate
+from nope.tracking.decisions import ACCEPTED, FrameDecision, TrackedDecisions, TrackedEgo
+from nope.tracking.track import CONFIDENT, TrackEstimate
 
 
 @dataclass(frozen=True)

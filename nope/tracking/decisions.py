@@ -38,11 +38,10 @@ from nope.sensor_noise import with_noise
 from nope.tracking.config import TrackerConfig
 from nope.tracking.fixes import Fix, fix_covariance
 from nope.tracking.gating import gate_correspondences
-from nope.tracking.track import PacketOutcome, TrackEstimate, TrackState
+from nope.tracking.track import CONFIDENT, PacketOutcome, TrackEstimate, TrackState
 from nope.tracking.tracker import Tracker
 
 ACCEPTED = (PacketOutcome.STARTED, PacketOutcome.ACCEPTED, PacketOutcome.REPLACED)
-CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
 
 
 @dataclass(frozen=True)

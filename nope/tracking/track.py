@@ -66,6 +66,9 @@ class TrackState(str, Enum):
     DROPPED = "dropped"  # ended at this frame; reported once, then forgotten
 
 
+CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)  # a pose to act on
+
+
 class PacketOutcome(str, Enum):
     STARTED = "started"  # its fix started a new tentative track
     # its fix made the challenger take the place of the confident track it contradicted
@@ -107,7 +110,7 @@ class TrackEstimate:
     @property
     def confident(self) -> bool:
         """Confirmed or coasting: a pose to act on."""
-        return self.state in (TrackState.CONFIRMED, TrackState.COASTING)
+        return self.state in CONFIDENT
 
 
 class Track:

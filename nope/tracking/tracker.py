@@ -26,9 +26,7 @@ from nope.tracking.config import TrackerConfig
 from nope.tracking.ego import EgoDeadReckoning
 from nope.tracking.fixes import Fix
 from nope.tracking.motion import Twist, measured_motion
-from nope.tracking.track import PacketOutcome, Track, TrackEstimate, TrackState
-
-CONFIDENT = (TrackState.CONFIRMED, TrackState.COASTING)
+from nope.tracking.track import CONFIDENT, PacketOutcome, Track, TrackEstimate, TrackState
 
 
 class Tracker:
@@ -102,7 +100,8 @@ class Tracker:
         self, teammate: Hashable, step: int, odometry: Odometry | None, fix: Fix | None
     ) -> PacketOutcome | None:
         """The packet for the challenger of a confident track, with the fix that track
-        rejected (or None); REPLACED when the challenger, confirmed, takes its place."""
+        rejected (or None); REPLACED when the challenger takes its place: confirmed, or
+        after the track rejected fixes in a row."""
         challenger = self._challengers.get(teammate)
         if challenger is None:
             if fix is None:
