@@ -25,6 +25,7 @@ from nope.tracking import (
     fix_covariance,
     gate_correspondences,
 )
+from nope.tracking.gating import guided_fix
 
 STEP_S = 0.1
 NOISE = OdometryNoise()  # the world's odometer, which the tracker assumes by default
@@ -496,6 +497,40 @@ def test_gating_keeps_a_true_correspondence_and_refuses_a_look_alike():
     assert gate_correspondences(ego_points, mate_points, predicted, vague, ego_noise, mate_noise)[
         0, 2
     ]
+
+
+def test_a_guided_fix_pulls_the_prediction_toward_the_objects_it_allows():
+    mate_pose = np.array([20.0, 3.0, 0.2])  # the truth
+    world = np.array([[30.0, 5.0, 0.5], [35.0, -4.0, 0.8]])  # two shared objects (ego frame)
+    c, s = np.cos(mate_pose[2]), np.sin(mate_pose[2])
+    mate_points = np.c_[(world[:, :2] - mate_pose[:2]) @ np.array([[c, -s], [s, c]]), world[:, 2]]
+    predicted = mate_pose + np.array([0.6, -0.4, np.radians(1.0)])  # a coasting track, off
+    covariance = np.diag([0.5**2, 0.5**2, np.radians(2.0) ** 2])
+    probs = np.eye(2) * 0.5
+    noise = point_noise(world), point_noise(mate_points)
+    pose, fix_cov, pairs = guided_fix(
+        world, mate_points, predicted, covariance, *noise, probs, 0.01
+    )
+    assert pairs == 2  # two objects fix the whole pose: it lands on the truth
+    assert position_error(pose, mate_pose) < 0.05 and abs(pose[2] - mate_pose[2]) < 1e-3
+    assert np.linalg.eigvalsh(fix_cov).max() < 3.0**2  # the points' noise at 30 m, no more
+    # One object alone leaves a direction free: the fix is certain across it, not along it.
+    pose, fix_cov, pairs = guided_fix(
+        world[:1], mate_points[:1], predicted, covariance, point_noise(world[:1]),
+        point_noise(mate_points[:1]), probs[:1, :1], 0.01,
+    )  # fmt: skip
+    assert pairs == 1
+    moved = (
+        pose[:2]
+        + np.array([[np.cos(pose[2]), -np.sin(pose[2])], [np.sin(pose[2]), np.cos(pose[2])]])
+        @ mate_points[0, :2]
+    )
+    np.testing.assert_allclose(moved, world[0, :2], atol=0.05)  # it puts the object in place
+    assert np.linalg.eigvalsh(fix_cov).max() > 10.0**2  # and leaves the rest to the graph
+    # Below the match probability, or outside the gate, there is no fix.
+    assert guided_fix(world, mate_points, predicted, covariance, *noise, probs, 0.6) is None
+    far = predicted + np.array([10.0, 0.0, 0.0])
+    assert guided_fix(world, mate_points, far, covariance, *noise, probs, 0.01) is None
 
 
 def test_fix_covariance_matches_the_spread_of_the_matchers_fits():

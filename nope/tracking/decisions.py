@@ -37,7 +37,7 @@ from nope.odometry import Odometry, pose_from_se2, se2_from_pose
 from nope.sensor_noise import with_noise
 from nope.tracking.config import TrackerConfig
 from nope.tracking.fixes import Fix, fix_covariance
-from nope.tracking.gating import gate_correspondences
+from nope.tracking.gating import gate_correspondences, guided_fix
 from nope.tracking.track import CONFIDENT, PacketOutcome, TrackEstimate, TrackState
 from nope.tracking.tracker import Tracker
 
@@ -61,6 +61,10 @@ class TrackedDecisions:
     # 0.865 / 0.879 (train / validation) against 0.856 / 0.874 with confident tracks only,
     # NDA 0.978 / 0.979 against 0.981 / 0.983; at 2, 0.883 and 0.976 on validation.
     guided_min_fixes: int = 3
+    # A confident track without a matcher's fix takes the correspondences its prediction
+    # allows as a fix of their own (nope.tracking.gating.guided_fix): one or two shared
+    # objects then hold a coasting track where the views still overlap.
+    guided_fixes: bool = True
 
 
 @dataclass(frozen=True)
@@ -154,8 +158,11 @@ class TrackedEgo:
         )
         prior = self.tracker.predict(teammate, step, mate_odometry) if gating else None
         fix = matcher_fix(ego, mate, prediction, self.noise_conf)
-        outcome = self.tracker.receive(teammate, step, odometry=mate_odometry, fix=fix)
         guided = False
+        if fix is None and confident_before and prior is not None and self.decisions.guided_fixes:
+            fix = self._guided_fix(ego, mate, prediction.match_probs, prior)
+            guided = fix is not None
+        outcome = self.tracker.receive(teammate, step, odometry=mate_odometry, fix=fix)
         if fix is not None and (outcome in ACCEPTED or not confident_before):
             overlap = True
         else:  # no fix, or one a confident track rejected: what does the prior allow?
@@ -173,6 +180,27 @@ class TrackedEgo:
         if estimate is not None and gives_pose(estimate.state):
             pose, confident = pose_from_se2(estimate.pose), estimate.confident
         return FrameDecision(overlap, pose, confident, outcome, guided, estimate)
+
+    def _guided_fix(
+        self,
+        ego: ObservationGraph,
+        mate: ObservationGraph,
+        match_probs: np.ndarray | None,
+        prior: tuple[np.ndarray, np.ndarray],
+    ) -> Fix | None:
+        if match_probs is None:
+            return None
+        found = guided_fix(
+            ego.positions,
+            mate.positions,
+            prior[0],
+            prior[1],
+            PointNoise.of(ego.positions, with_noise(self.noise_conf, ego.noise)),
+            PointNoise.of(mate.positions, with_noise(self.noise_conf, mate.noise)),
+            match_probs,
+            self.decisions.guided_min_probability,
+        )
+        return None if found is None else Fix(*found)
 
     def leave(self, teammate: Hashable) -> None:
         self.tracker.leave(teammate)

@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from nope.tracking.fixes import point_covariances, residual_covariances, residual_jacobians
 
@@ -74,3 +75,59 @@ def gate_correspondences(
         )
         <= chi2
     )
+
+
+# A guided fix's pose is weakly held where the prediction puts it in the directions its
+# points leave free (one point does not fix the yaw): sigmas this large add next to nothing
+# to the prediction the graph already has, and keep the fix's covariance finite.
+FREE_SIGMAS = np.array([100.0, 100.0, np.pi])
+
+
+def guided_fix(
+    ego_points: np.ndarray,
+    mate_points: np.ndarray,
+    pose: np.ndarray,
+    covariance: np.ndarray,
+    ego_noise: Any,
+    mate_noise: Any,
+    match_probs: np.ndarray,
+    min_probability: float,
+    chi2: float = GATE_CHI2_2DOF,
+) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """What the correspondences a prediction allows say of the pose, or None without one.
+
+    The allowed pairs with a match probability of at least `min_probability` are made one
+    to one (Hungarian on their Mahalanobis distances); one Gauss-Newton step from the
+    predicted pose on those pairs alone, with only the points' noise, gives the pose
+    (x, y, yaw) [3] and its covariance [3 x 3]: the inverse of sum_k J_k^T S_k^-1 J_k,
+    held in the directions the points leave free by FREE_SIGMAS. The prediction enters
+    only as the point of linearization, so that a tracker may fuse the result with it.
+    Returns (pose, covariance, number of pairs)."""
+    ego, mate = np.asarray(ego_points, np.float64), np.asarray(mate_points, np.float64)
+    if not (len(ego) and len(mate)) or match_probs is None or not np.size(match_probs):
+        return None
+    distances = correspondence_mahalanobis2(ego, mate, pose, covariance, ego_noise, mate_noise)
+    allowed = (distances <= chi2) & (np.asarray(match_probs) >= min_probability)
+    if not allowed.any():
+        return None
+    rows, cols = linear_sum_assignment(np.where(allowed, distances, 1e9))
+    keep = allowed[rows, cols]
+    rows, cols = rows[keep], cols[keep]
+    pose = np.asarray(pose, np.float64)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    m = mate[cols]
+    moved = np.stack([c * m[:, 0] - s * m[:, 1] + pose[0], s * m[:, 0] + c * m[:, 1] + pose[1]], -1)
+    residual = moved - ego[rows, :2]  # [K x 2]
+    noise = residual_covariances(
+        point_covariances(ego_noise, len(ego))[rows],
+        point_covariances(mate_noise, len(mate))[cols],
+        pose[2],
+    )  # [K x 2 x 2]
+    jacobians = residual_jacobians(m, pose)  # [K x 2 x 3]
+    weights = np.linalg.inv(noise)
+    information = np.einsum("kai,kab,kbj->ij", jacobians, weights, jacobians)
+    information += np.diag(1.0 / FREE_SIGMAS**2)
+    gradient = np.einsum("kai,kab,kb->i", jacobians, weights, residual)
+    fix_covariance = np.linalg.inv(information)
+    fix_covariance = 0.5 * (fix_covariance + fix_covariance.T)
+    return pose - fix_covariance @ gradient, fix_covariance, len(rows)
