@@ -61,10 +61,17 @@ class TrackedDecisions:
     # 0.865 / 0.879 (train / validation) against 0.856 / 0.874 with confident tracks only,
     # NDA 0.978 / 0.979 against 0.981 / 0.983; at 2, 0.883 and 0.976 on validation.
     guided_min_fixes: int = 3
-    # A confident track without a matcher's fix takes the correspondences its prediction
-    # allows as a fix of their own (nope.tracking.gating.guided_fix): one or two shared
-    # objects then hold a coasting track where the views still overlap.
-    guided_fixes: bool = True
+    # Guided fixes: a confident track without a matcher's fix takes the correspondences its
+    # prediction allows as a fix of their own (nope.tracking.gating.guided_fix), so that
+    # one or two shared objects hold a coasting track. Off: they also hold wrong tracks.
+    # On the 300 training tracks of tracks8080 and the validation set of seed 4242 they
+    # raised pose availability from 0.989 / 0.974 to 0.992 / 0.979, and in `v2x emulate
+    # --vehicles 8 --duration 30 --seed 2` from 0.804 to 0.908; but in `v2x bench team`
+    # the team's false-pose rate rose from 0 and 0.03 % to 29 % and 27 % at 8 and 16
+    # vehicles (the pairwise one from 19 and 26 % to 22 and 27 %): a look-alike track
+    # gates some object near where it puts the teammate, its guided fixes keep it
+    # confirmed, and they count as the fixes the team's trust rules ask for.
+    guided_fixes: bool = False
 
 
 @dataclass(frozen=True)
