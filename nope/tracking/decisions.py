@@ -111,6 +111,16 @@ def matcher_fix(
     return Fix.from_pose(prediction.pose, covariance, prediction.num_inliers)
 
 
+def graph_noise(
+    ego: ObservationGraph, mate: ObservationGraph, noise_conf: dict
+) -> tuple[PointNoise, PointNoise]:
+    """Each graph's objects under its own sensor's declared noise."""
+    return (
+        PointNoise.of(ego.positions, with_noise(noise_conf, ego.noise)),
+        PointNoise.of(mate.positions, with_noise(noise_conf, mate.noise)),
+    )
+
+
 def guided_overlap(
     ego: ObservationGraph,
     mate: ObservationGraph,
@@ -122,10 +132,8 @@ def guided_overlap(
     """Does a correspondence the prior allows have a match probability of min_probability?"""
     if match_probs is None or not match_probs.size:
         return False
-    ego_noise = PointNoise.of(ego.positions, with_noise(noise_conf, ego.noise))
-    mate_noise = PointNoise.of(mate.positions, with_noise(noise_conf, mate.noise))
     allowed = gate_correspondences(
-        ego.positions, mate.positions, prior[0], prior[1], ego_noise, mate_noise
+        ego.positions, mate.positions, prior[0], prior[1], *graph_noise(ego, mate, noise_conf)
     )
     return bool(np.any(allowed & (match_probs >= min_probability)))
 
@@ -195,15 +203,12 @@ class TrackedEgo:
         match_probs: np.ndarray | None,
         prior: tuple[np.ndarray, np.ndarray],
     ) -> Fix | None:
-        if match_probs is None:
-            return None
         found = guided_fix(
             ego.positions,
             mate.positions,
             prior[0],
             prior[1],
-            PointNoise.of(ego.positions, with_noise(self.noise_conf, ego.noise)),
-            PointNoise.of(mate.positions, with_noise(self.noise_conf, mate.noise)),
+            *graph_noise(ego, mate, self.noise_conf),
             match_probs,
             self.decisions.guided_min_probability,
         )
