@@ -60,7 +60,6 @@ from codec.envelope import Rejected
 from codec.principals import ego_name
 from nope import noise_estimate
 from nope.graph import ObservationGraph
-from nope.noise_estimate import NoiseEstimates
 from nope.pose import relative_pose
 from nope.sensor_noise import SensorNoise
 from nope.team import TeamConfig
@@ -179,7 +178,7 @@ class Ego:
         self.pair_cost_s = worker.pair_s
         self.stats = EgoStats()
         self.clock: RunClock | None = None
-        self.noise = NoiseEstimates() if config.estimate_noise else None
+        self.noise = noise_estimate.NoiseEstimates() if config.estimate_noise else None
         self.assumed_noise: dict[int, SensorNoise | None] = {}  # the last one logged, per mate
 
     # -- Zenoh threads: keep them short, the loop does the work

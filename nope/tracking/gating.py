@@ -25,6 +25,13 @@ from nope.tracking.fixes import point_covariances, residual_covariances, residua
 GATE_CHI2_2DOF = 9.21  # chi^2 with 2 degrees of freedom at 99 %
 
 
+def moved(mate_points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """The teammate's points [M x 3] on the ground plane of the ego frame, R m + t: [M x 2]."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    x, y = mate_points[:, 0], mate_points[:, 1]
+    return np.stack([c * x - s * y + pose[0], s * x + c * y + pose[1]], -1)
+
+
 def correspondence_mahalanobis2(
     ego_points: np.ndarray,
     mate_points: np.ndarray,
@@ -42,11 +49,7 @@ def correspondence_mahalanobis2(
     if n == 0 or m == 0:
         return np.zeros((n, m))
     pose, covariance = np.asarray(pose, np.float64), np.asarray(covariance, np.float64)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    moved = np.stack(
-        [c * mate[:, 0] - s * mate[:, 1] + pose[0], s * mate[:, 0] + c * mate[:, 1] + pose[1]], -1
-    )
-    residual = moved[None, :, :] - ego[:, None, :2]  # [N x M x 2]
+    residual = moved(mate, pose)[None, :, :] - ego[:, None, :2]  # [N x M x 2]
     jacobians = residual_jacobians(mate, pose)  # [M x 2 x 3]
     of_pose = jacobians @ covariance @ jacobians.transpose(0, 2, 1)  # [M x 2 x 2]
     of_points = residual_covariances(
@@ -114,10 +117,8 @@ def guided_fix(
     keep = allowed[rows, cols]
     rows, cols = rows[keep], cols[keep]
     pose = np.asarray(pose, np.float64)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
     m = mate[cols]
-    moved = np.stack([c * m[:, 0] - s * m[:, 1] + pose[0], s * m[:, 0] + c * m[:, 1] + pose[1]], -1)
-    residual = moved - ego[rows, :2]  # [K x 2]
+    residual = moved(m, pose) - ego[rows, :2]  # [K x 2]
     noise = residual_covariances(
         point_covariances(ego_noise, len(ego))[rows],
         point_covariances(mate_noise, len(mate))[cols],
