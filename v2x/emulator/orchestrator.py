@@ -2,7 +2,7 @@
 
     router (embedded, or --connect to one) <- channel (v2x.channel.run_channel)
                                             <- N vehicles (v2x.vehicle.run_vehicle)
-                                            <- K egos (v2x.ego.run_ego)
+                                            <- K egos (v2x.ego_process.run_ego)
 
 It starts every child with the multiprocessing "spawn" context, waits until each has
 reported ready, fixes the run's epoch (the instant of step 0) and lets them go; then it
@@ -118,7 +118,8 @@ class Orchestrator:
 
     def start(self) -> str | None:
         """Start every child and wait until all are ready; an error message if not."""
-        from v2x.ego import EgoConfig, run_ego
+        from v2x.ego import EgoConfig
+        from v2x.ego_process import run_ego
         from v2x.transport import accepts_connections, free_endpoint
         from v2x.vehicle import VehicleConfig, run_vehicle
 
