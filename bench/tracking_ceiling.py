@@ -32,11 +32,9 @@ import numpy as np
 from bench.plots import print_machine, write_json
 from nope import geometry
 from nope.dataset import Dataset, DatasetError
-from nope.geometry import PointNoise
 from nope.odometry import se2_from_pose
-from nope.sensor_noise import with_noise
 from nope.sequence_metrics import pose_errors
-from nope.tracking.gating import gate_correspondences
+from nope.tracking.decisions import guided_overlap
 from v2x.outputs import OutputError, check_directory
 from v2x.track_evaluation import load, predict_track, received_track
 
@@ -47,19 +45,8 @@ RIGHT_POSE = (2.0, 5.0)  # m, deg: a single-frame pose this close is a right fix
 
 def gated_overlap(pair, probs: np.ndarray | None, min_probability: float) -> bool:
     """Does a correspondence the true pose allows have a match probability this high?"""
-    if probs is None or not probs.size:
-        return False
-    conf = geometry.default_conf
-    ego, mate = pair.ego, pair.mate
-    allowed = gate_correspondences(
-        ego.positions,
-        mate.positions,
-        se2_from_pose(pair.relative_pose),
-        ORACLE_COVARIANCE,
-        PointNoise.of(ego.positions, with_noise(conf, ego.noise)),
-        PointNoise.of(mate.positions, with_noise(conf, mate.noise)),
-    )
-    return bool(np.any(allowed & (probs >= min_probability)))
+    prior = se2_from_pose(pair.relative_pose), ORACLE_COVARIANCE
+    return guided_overlap(pair.ego, pair.mate, probs, prior, geometry.default_conf, min_probability)
 
 
 def right_fix(pair, prediction) -> bool:

@@ -83,10 +83,20 @@ def fix_covariance(
     covariances = residual_covariances(
         point_covariances(ego_noise, k), point_covariances(mate_noise, k), float(pose[2])
     )
-    jacobians = residual_jacobians(mate_points, pose)
-    information = np.einsum("kai,kab,kbj->ij", jacobians, np.linalg.inv(covariances), jacobians)
+    _, _, information = fit_information(mate_points, pose, covariances)
     covariance = np.linalg.inv(information)
     return 0.5 * (covariance + covariance.T)
+
+
+def fit_information(
+    mate_points: np.ndarray, pose: np.ndarray, covariances: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Gauss-Newton pieces of a planar fit on point pairs: the Jacobians J_k [K x 2 x 3]
+    (`residual_jacobians`), the weights S_k^-1 [K x 2 x 2] of the residuals' covariances
+    [K x 2 x 2], and the information sum_k J_k^T S_k^-1 J_k [3 x 3]."""
+    jacobians = residual_jacobians(mate_points, pose)
+    weights = np.linalg.inv(covariances)
+    return jacobians, weights, np.einsum("kai,kab,kbj->ij", jacobians, weights, jacobians)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,12 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from nope.tracking.fixes import point_covariances, residual_covariances, residual_jacobians
+from nope.tracking.fixes import (
+    fit_information,
+    point_covariances,
+    residual_covariances,
+    residual_jacobians,
+)
 
 GATE_CHI2_2DOF = 9.21  # chi^2 with 2 degrees of freedom at 99 %
 
@@ -124,10 +129,8 @@ def guided_fix(
         point_covariances(mate_noise, len(mate))[cols],
         pose[2],
     )  # [K x 2 x 2]
-    jacobians = residual_jacobians(m, pose)  # [K x 2 x 3]
-    weights = np.linalg.inv(noise)
-    information = np.einsum("kai,kab,kbj->ij", jacobians, weights, jacobians)
-    information += np.diag(1.0 / FREE_SIGMAS**2)
+    jacobians, weights, information = fit_information(m, pose, noise)
+    information = information + np.diag(1.0 / FREE_SIGMAS**2)
     gradient = np.einsum("kai,kab,kb->i", jacobians, weights, residual)
     fix_covariance = np.linalg.inv(information)
     fix_covariance = 0.5 * (fix_covariance + fix_covariance.T)
