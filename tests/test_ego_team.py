@@ -45,29 +45,38 @@ def truth(step, packets):
     return {m: np.array([5.0 * m, 0, 0, 1, 0, 0, 0]) for m in packets}, {0}
 
 
-def test_the_team_layer_plans_within_its_budget_counts_what_it_could_not_decide_and_adapts():
+def test_the_team_layer_plans_within_its_budget_carries_what_found_no_room_and_adapts():
     events = []
     team = EgoTeam(lambda kind, **f: events.append({"event": kind, **f}), 0, TeamConfig(), 50)
     tracker = Tracker()
     mates = range(1, 9)  # 8 teammates: 28 pairs, more than the 24 of a frame
-    for s in range(12):
+    for s in range(14):
         tracker.ego_odometry(Odometry(0, s, np.zeros(3), np.eye(3) * 1e-8))
         for m in mates:
             team.packet(m, s, packet(s))
         team.tick(s, tracker, truth)
-        # The worker decides 5 pairs of each frame; the rest go unscored.
+        # The worker has room for 5 pairs per step.
         for job in team.take(5):
             team.result(job, no_match())
     frames = [e for e in events if e["event"] == "team"]
-    assert [e["step"] for e in frames] == list(range(0, 12 - LAG_STEPS - 1))
+    assert [e["step"] for e in frames] == list(range(0, 14 - LAG_STEPS - 1))
     planned = [e["pairs_planned"] for e in frames]
-    assert planned[0] == TeamConfig().pairs_per_frame  # a full budget at first ...
-    # ... then what was decided, and one more after a frame that decided all it planned
-    assert planned[1:] == [5 + k % 2 for k in range(len(frames) - 1)]
-    assert all(e["pairs_decided"] == 5 for e in frames)
+    decided = [e["pairs_decided"] for e in frames]
+    late = [e["pairs_decided_late"] for e in frames]
+    # A full budget at first. The worker takes 5 of its 24; the other 19 wait one frame,
+    # which then plans none of its own: they fill the new budget of 5.
+    assert planned[:2] == [24, 0] and decided[:2] == [5, 0] and late[1] == 5
+    # The 14 it still had no room for are unscored; after that nothing is.
+    assert TeamConfig().pairs_per_frame == 24 and team.stats.pairs_unscored == 14
+    # Then the budget probes one more (6), the extra pair waits and is decided late, and
+    # the next frame plans one less: 5 pairs per step, as the worker takes.
+    assert planned[2:] == [5, 6, 4, 6, 4, 6, 4, 6]
+    # Each event's late pairs were decided during that frame: 5 answers every step.
+    assert [d + n for d, n in zip(decided, late)] == [5] * len(frames)
     stats = team.stats
-    # Every frame finished so far, plus the one still planned: all counted
-    assert stats.pairs_planned - stats.pairs_decided == stats.pairs_unscored + team.waiting
+    assert stats.pairs_planned == (
+        stats.pairs_decided + stats.pairs_decided_late + stats.pairs_unscored + team.waiting
+    )
     assert team.errors == 0
 
 
@@ -100,12 +109,12 @@ def test_a_pair_answered_after_its_frame_is_still_decided_and_counted_late():
     assert decided.count(first["step"]) == 3  # the late one went to its pair's track too
 
 
-def test_the_budget_probes_for_room_only_after_a_frame_it_finished():
-    assert next_budget(24, planned=6, decided=6) == 7
-    assert next_budget(24, planned=24, decided=24) == 24  # never past pairs_per_frame
-    assert next_budget(24, planned=7, decided=5) == 5
-    assert next_budget(24, planned=3, decided=0) == 0
-    assert next_budget(24, planned=0, decided=0) == 1  # a starved frame tries again
+def test_the_budget_probes_for_room_only_after_the_worker_took_all_that_was_queued():
+    assert next_budget(24, queued=6, taken=6) == 7
+    assert next_budget(24, queued=24, taken=24) == 24  # never past pairs_per_frame
+    assert next_budget(24, queued=7, taken=5) == 5
+    assert next_budget(24, queued=3, taken=0) == 0
+    assert next_budget(24, queued=0, taken=0) == 1  # a starved frame tries again
 
 
 def test_a_path_of_overlapping_views_joins_members_to_the_ego():

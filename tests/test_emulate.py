@@ -591,7 +591,9 @@ def test_a_run_with_the_team_layer_reports_its_frames(start_run, checkpoint):
     # 3 teammates, 3 pairs of them, at most 2 planned per frame
     assert all(e["pairs_planned"] <= 2 for e in frames)
     assert 0 < team["pairs_decided"] <= team["pairs_planned"]
-    assert team["pairs_unscored"] == team["pairs_planned"] - team["pairs_decided"]
+    assert team["pairs_unscored"] == (
+        team["pairs_planned"] - team["pairs_decided"] - team["pairs_decided_late"]
+    )
     assert {t["teammate"] for e in frames for t in e["teammates"]} == {1, 2, 3}
     assert "team      pose availability" in run.output
 

@@ -15,11 +15,15 @@ behind its own observation so that the packets of that step have arrived:
   among the teammates whose packet of that step came, and they wait for the inference
   worker, which takes them after the ego's own pairs, in the room its batch has left
   (v2x.ego.Ego.submit). A pair whose answer comes back after its frame was finished is
-  still decided, for the frames after it (`pairs_decided_late`); one that never reached
-  the worker is unscored. How many it plans follows what the worker managed
-  (`next_budget`): as many as the previous frame decided, or one more when it decided all
-  it planned, at most `pairs_per_frame`. A machine too busy for the whole budget spends
-  it on the pairs the schedule ranks first (live tracks), not on a queue that goes stale.
+  still decided, for the frames after it (`pairs_decided_late`). A planned pair the worker
+  had no room for by the end of its frame waits one more frame, after that frame's own
+  pairs (`CARRY_FRAMES`): the room the ego's own pairs leave varies from step to step, and
+  the pair's answer still serves its track. One not handed to the worker by then is
+  unscored. How many pairs a frame plans follows what the worker took (`next_budget`):
+  as many as it took during the previous frame, or one more when it took all that was
+  queued, at most `pairs_per_frame`, less the pairs carried over. A machine too busy for
+  the whole budget spends it on the pairs the schedule ranks first (live tracks), not on
+  a queue that goes stale.
 
 Every packet's odometry feeds its sender's own tracks (TeamEgo.teammate_odometry), and
 every decision on the ego's own pairs is evidence for or against the ego's track
@@ -47,7 +51,11 @@ from nope.tracking.decisions import FrameDecision
 from v2x.ego_tracking import COVARIANCE_DIGITS, POSE_DECIMALS, rounded
 
 LAG_STEPS = 3  # the team frame runs 300 ms behind the ego's observation
-ADAPT_STEP = 1  # after a frame whose planned pairs were all decided, plan this many more
+ADAPT_STEP = 1  # after a frame whose queued pairs were all taken, plan this many more
+# A planned pair not yet taken by the worker when its frame finishes waits this many more
+# frames before it counts as unscored. One: it absorbs a step of little room, and a longer
+# queue would carry answers too stale to help their frames.
+CARRY_FRAMES = 1
 
 
 @dataclass(frozen=True)
@@ -82,10 +90,10 @@ class _Planned:
     count: int = 0  # jobs planned
 
 
-def next_budget(cap: int, planned: int, decided: int) -> int:
-    """Teammate pairs to plan for the next frame: ADAPT_STEP more when every planned pair
-    of this one was decided (the worker may have more room), else as many as were decided."""
-    return min(cap, planned + ADAPT_STEP) if decided >= planned else decided
+def next_budget(cap: int, queued: int, taken: int) -> int:
+    """Teammate pairs to queue for the next frame: ADAPT_STEP more when the worker took
+    every pair queued during this one (it may have more room), else as many as it took."""
+    return min(cap, queued + ADAPT_STEP) if taken >= queued else taken
 
 
 class EgoTeam:
@@ -100,7 +108,11 @@ class EgoTeam:
         self.keep_steps = keep_steps
         self.packets: dict[int, dict[int, Packet]] = {}  # step -> teammate -> packet
         self.planned: _Planned | None = None
-        self.budget = conf.pairs_per_frame  # this frame's: follows what the worker managed
+        # Jobs of finished frames not yet taken, each with the frames it may still wait
+        self.carried: list[tuple[TeamJob, int]] = []
+        self.queued = 0  # jobs queued for the worker at the last plan: planned and carried
+        self.taken = 0  # jobs the worker took since the last plan
+        self.budget = conf.pairs_per_frame  # this frame's: follows what the worker took
         self.late_since_frame = 0  # pairs of finished frames decided since the last frame
         self.stats = TeamStats()
         self.errors = 0
@@ -127,15 +139,20 @@ class EgoTeam:
 
     @property
     def waiting(self) -> int:
-        """Jobs of the planned frame not yet handed to the worker."""
-        return 0 if self.planned is None else len(self.planned.jobs)
+        """Jobs not yet handed to the worker: the planned frame's and those carried over."""
+        return (0 if self.planned is None else len(self.planned.jobs)) + len(self.carried)
 
     def take(self, count: int) -> list[TeamJob]:
-        """Up to `count` jobs for the worker's next batch."""
-        if self.planned is None or count <= 0:
-            return []
-        jobs, self.planned.jobs = self.planned.jobs[:count], self.planned.jobs[count:]
-        self.planned.out += len(jobs)
+        """Up to `count` jobs for the worker's next batch: the planned frame's first (the
+        schedule ranked them), then those carried over from the frame before."""
+        jobs: list[TeamJob] = []
+        if self.planned is not None and count > 0:
+            jobs, self.planned.jobs = self.planned.jobs[:count], self.planned.jobs[count:]
+            self.planned.out += len(jobs)
+        more = max(0, count - len(jobs))
+        jobs += [job for job, _ in self.carried[:more]]
+        self.carried = self.carried[more:]
+        self.taken += len(jobs)
         return jobs
 
     def lost(self, jobs: list[TeamJob]) -> None:
@@ -184,27 +201,32 @@ class EgoTeam:
         started = time.perf_counter()
         if self.planned is not None:
             self._finish(self.planned, tracker, truth)
-            planned, done = self.planned.count, len(self.planned.decided)
-            self.budget = next_budget(self.team.conf.pairs_per_frame, planned, done)
+            self.budget = next_budget(self.team.conf.pairs_per_frame, self.queued, self.taken)
             self.planned = None
+        self.taken = 0
         t = step - LAG_STEPS
         for old in [s for s in self.packets if s < t - self.keep_steps]:
             del self.packets[old]
         arrived = self.packets.get(t, {})
         if arrived and tracker.ego.has(t):
             try:
-                chosen = self.team.pairs(t, sorted(arrived), self.budget)
+                room = max(0, self.budget - len(self.carried))
+                chosen = self.team.pairs(t, sorted(arrived), room)
             except Exception as error:  # noqa: BLE001
                 self._error("pairs", t, error)
                 chosen = []
             jobs = [TeamJob(t, p, arrived[p[0]].graph, arrived[p[1]].graph) for p in chosen]
             self.planned = _Planned(t, jobs, count=len(jobs))
             self.stats.pairs_planned += len(jobs)
+        self.queued = self.waiting
         self.stats.team_s += time.perf_counter() - started
 
     def _finish(self, planned: _Planned, tracker: Tracker, truth) -> None:
         t = planned.step
-        self.stats.pairs_unscored += len(planned.jobs)  # never reached the worker
+        # Carried jobs out of frames to wait never reach the worker; the frame's own wait on
+        self.stats.pairs_unscored += sum(left == 0 for _, left in self.carried)
+        self.carried = [(job, left - 1) for job, left in self.carried if left > 0]
+        self.carried += [(job, CARRY_FRAMES - 1) for job in planned.jobs]
         late, self.late_since_frame = self.late_since_frame, 0
         began = time.perf_counter()
         try:

@@ -153,9 +153,10 @@ class TeamEgo:
         """Count the decision for or against the pair's track; True when it is contradicted
         (nope.team.contradiction)."""
         estimate = decision.estimate
-        # Only a fix the track accepted clears it: an overlap that prior-guided matching
-        # found is what a look-alike's own prior lets through.
-        if decision.outcome in ACCEPTED or estimate is None or not estimate.confident:
+        # Only a matcher's fix the track accepted clears it: an overlap, or a guided fix,
+        # that prior-guided matching found is what a look-alike's own prior lets through.
+        cleared = decision.outcome in ACCEPTED and not decision.guided
+        if cleared or estimate is None or not estimate.confident:
             self._strikes.pop(pair, None)
             return False
         expected = covisible(estimate.pose, graph_a.positions, graph_b.positions, *self._view)

@@ -212,7 +212,7 @@ class TrackedEgo:
             match_probs,
             self.decisions.guided_min_probability,
         )
-        return None if found is None else Fix(*found)
+        return None if found is None else Fix(*found, guided=True)
 
     def leave(self, teammate: Hashable) -> None:
         self.tracker.leave(teammate)

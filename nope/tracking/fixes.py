@@ -106,6 +106,9 @@ class Fix:
     pose: np.ndarray  # [3] x, y (m), yaw (rad) of the teammate in the ego frame
     covariance: np.ndarray  # [3 x 3] of (x, y, yaw), in the ego frame (component form)
     num_inliers: int = 0  # the matches that support it
+    # From prior-guided matching (nope.tracking.gating.guided_fix): found under the track's
+    # own prediction, so the track fuses it but never counts it as evidence for itself.
+    guided: bool = False
 
     @classmethod
     def from_pose(cls, pose: np.ndarray, covariance: np.ndarray, num_inliers: int = 0) -> Fix:

@@ -276,6 +276,11 @@ class Track:
         mean, covariance = self._fix_factor(step, fix)
         innovation = gtsam.Pose2.Logmap(prediction[0].between(mean))
         chi2 = float(innovation @ np.linalg.solve(prediction[1] + covariance, innovation))
+        if fix.guided:  # fused if it agrees, never evidence for or against the track
+            agrees = chi2 <= self.conf.gate_chi2
+            if agrees:
+                return PacketOutcome.ACCEPTED, (mean, covariance)
+            return PacketOutcome.REJECTED, None
         if chi2 <= self.conf.gate_chi2:
             self.accepted_fixes += 1
             self.rejections_in_row = 0

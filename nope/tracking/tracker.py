@@ -92,7 +92,9 @@ class Tracker:
         confident = track.state in CONFIDENT
         outcome = track.receive(step, odometry, fix)
         if confident and (outcome is PacketOutcome.REJECTED or teammate in self._challengers):
-            rejected = fix if outcome is PacketOutcome.REJECTED else None
+            # A guided fix the track rejects is the track's own guess gone wrong: no challenger
+            real = outcome is PacketOutcome.REJECTED and not (fix is not None and fix.guided)
+            rejected = fix if real else None
             return self._challenge(teammate, step, odometry, rejected) or outcome
         return outcome
 
