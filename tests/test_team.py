@@ -22,7 +22,7 @@ from nope.team import (
 )
 from nope.team.cycles import loop_chi2
 from nope.team.schedule import all_pairs
-from nope.tracking.decisions import TrackedEgo
+from nope.tracking.decisions import TrackedDecisions, TrackedEgo
 
 EGO, A, B, C = 0, 1, 2, 3
 # Where every member is, in a world frame nobody knows: ego, A, B, C.
@@ -233,23 +233,32 @@ def look_alike(overlap: bool, ahead_m: float):
     )
 
 
+@pytest.mark.parametrize("guided", [False, True])
 @pytest.mark.parametrize("ahead_m", [20.0, 200.0])
-def test_a_track_the_views_keep_contradicting_is_ended(ahead_m):
+def test_a_track_the_views_keep_contradicting_is_ended(ahead_m, guided):
     conf = TeamConfig(min_edge_fixes=1, contradiction_frames=10)
-    team = TeamEgo(EGO, conf)
+    # With guided fixes the look-alike's own prediction keeps finding A's objects where it
+    # puts B's, every frame: fixes it fuses, which must not clear it.
+    team = TeamEgo(EGO, conf, decisions=TrackedDecisions(guided_fixes=guided))
+    probabilities = np.ones((7, 5))
     graph_a = line_graph([10, 20, 30, 40, 50, 60, 70])
     graph_b = line_graph([10, 20, 30, 40, 50])
+    guided_fixes = 0
     # 20 m ahead, each view would see the other's objects: no match says the track is
     # wrong. 200 m ahead, neither would: no match is what the track expects.
     for step in range(40):
         for member in (A, B):
             team.teammate_odometry(member, still(step))
         fix = step < 6  # six look-alike fixes confirm the track, then nothing matches
-        team.decide_pair((A, B), step, graph_a, graph_b, look_alike(fix, ahead_m), still(step))
+        prediction = look_alike(fix, ahead_m)
+        prediction.match_probs = probabilities
+        decision = team.decide_pair((A, B), step, graph_a, graph_b, prediction, still(step))
+        guided_fixes = guided_fixes + (decision.guided and decision.outcome.value == "accepted")
         frame = team.frame(step, [], {(A, B)})
         if step == 6:
             assert [(e.a, e.b) for e in frame.edges] == [(A, B)]
     assert [(e.a, e.b) for e in frame.edges] == ([] if ahead_m < 80 else [(A, B)])
+    assert (guided_fixes > 0) == (guided and ahead_m < 80)
 
 
 def test_a_doubtful_edge_needs_trusted_ones_to_vouch_for_it_not_another_doubtful_one():

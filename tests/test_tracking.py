@@ -262,6 +262,30 @@ def test_look_alikes_that_disagree_with_one_another_never_end_a_coasting_track()
         np.testing.assert_allclose(estimates[s].pose, without[s].pose, atol=1e-9)
 
 
+def test_a_guided_fix_is_fused_but_never_counts_as_evidence_for_or_against_its_track():
+    drive = make_drive(seed=4, steps=60)
+    truth_fixes = {s: replace(drive.fixes[s], guided=True) for s in range(20, 60)}
+    # From step 20 the matcher finds nothing; the track's own guided fixes come instead.
+    _, guided, outcomes = run(drive, replace_fix=truth_fixes)
+    _, coasting, _ = run(drive, fixes=lambda s: s < 20)
+    assert all(outcomes[s] is PacketOutcome.ACCEPTED for s in truth_fixes)
+    assert guided[59].accepted_fixes == coasting[59].accepted_fixes == 20  # not evidence
+    assert guided[59].state is TrackState.COASTING  # no matcher fix since step 19
+    # ... but fused: the pose stays where the objects put it, with a smaller covariance
+    assert position_error(guided[59], drive.truth(59)) < position_error(
+        coasting[59], drive.truth(59)
+    )
+    assert np.linalg.det(guided[59].covariance[:2, :2]) < np.linalg.det(
+        coasting[59].covariance[:2, :2]
+    )
+    # A guided fix the track rejects is no evidence against it: no challenger, no end.
+    wrong = {s: replace(look_alike(drive, s), guided=True) for s in range(20, 60)}
+    tracker, estimates, outcomes = run(drive, replace_fix=wrong)
+    assert all(outcomes[s] is PacketOutcome.REJECTED for s in wrong)
+    assert estimates[59].rejected_fixes == 0 and estimates[59].confident
+    assert not tracker._challengers
+
+
 def test_one_fix_with_many_inliers_confirms_at_once():
     drive = make_drive(seed=4, steps=5)
     strong = replace(drive.fixes[0], num_inliers=TrackerConfig().confirm_inliers)
