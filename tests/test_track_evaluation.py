@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from helpers import v2x
 
 from nope.sequence_metrics import KEYS
@@ -25,3 +27,29 @@ def test_tracked_and_single_frame_are_judged_on_the_same_frames(tracks_dataset, 
 def test_a_dataset_of_pairs_is_refused(small_dataset, tmp_path):
     result = v2x("evaluate", "--data", small_dataset, "--sequences", "--json", tmp_path / "m")
     assert result.returncode == 2 and "holds pairs, not tracks" in result.stderr
+
+
+def test_decision_settings_are_taken_and_recorded(tracks_dataset, tmp_path):
+    out = tmp_path / "m.json"
+    settings = '{"guided_fixes": true, "pooled_fixes": true, "pooled": {"min_objects": 6}}'
+    result = v2x("evaluate", "--data", tracks_dataset, "--sequences", "--max-tracks", "1",
+                 "--decisions", settings, "--json", out)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    decisions = json.loads(out.read_text())["decisions"]
+    assert decisions["guided_fixes"] and decisions["pooled"] == {"min_objects": 6}
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--sequences", "--decisions", "{oops"], "--decisions is not JSON"),
+        (["--sequences", "--decisions", "[1]"], "must be a JSON object"),
+        (["--sequences", "--decisions", '{"guided": 1}'], "unknown setting 'guided'"),
+        (["--decisions", "{}"], "--decisions needs --sequences"),
+    ],
+)
+def test_wrong_decision_settings_are_refused_in_one_line(tracks_dataset, tmp_path, extra, message):
+    out = tmp_path / "m.json"
+    result = v2x("evaluate", "--data", tracks_dataset, *extra, "--json", out)
+    assert result.returncode == 2 and message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not out.exists()

@@ -185,6 +185,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="a dataset of tracks: single-frame and tracked decisions side by side",
     )
     p.add_argument("--max-tracks", type=positive_int, help="with --sequences: the first tracks")
+    p.add_argument(
+        "--decisions",
+        metavar="JSON",
+        help="with --sequences: a JSON object of nope.tracking.TrackedDecisions settings, "
+        """e.g. '{"guided_fixes": true}' (default: its defaults)""",
+    )
     p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
     p.set_defaults(run=cmd_evaluate)
 

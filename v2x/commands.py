@@ -357,6 +357,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             )
     if args.sequences:
         return _evaluate_tracks(args, out)
+    if args.decisions is not None:
+        raise CommandError("--decisions needs --sequences")
     try:
         result = evaluate_checkpoint(
             args.data, args.checkpoint, args.split, args.budget, args.quantizer, args.max_pairs
@@ -381,6 +383,30 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def tracked_decisions(text: str | None):
+    """`--decisions JSON` as nope.tracking.TrackedDecisions, or a CommandError naming the
+    problem."""
+    from dataclasses import fields
+
+    from nope.tracking.decisions import TrackedDecisions
+
+    if text is None:
+        return TrackedDecisions()
+    try:
+        settings = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise CommandError(f"--decisions is not JSON: {error.msg}") from None
+    if not isinstance(settings, dict):
+        raise CommandError("--decisions must be a JSON object of settings")
+    known = {f.name for f in fields(TrackedDecisions)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise CommandError(
+            f"--decisions: unknown setting {unknown[0]!r} (known: {', '.join(sorted(known))})"
+        )
+    return TrackedDecisions(**settings)
+
+
 def _evaluate_tracks(args: argparse.Namespace, out: Path) -> int:
     from tqdm import tqdm
 
@@ -389,6 +415,7 @@ def _evaluate_tracks(args: argparse.Namespace, out: Path) -> int:
 
     if args.quantizer or args.max_pairs:
         raise CommandError("--quantizer and --max-pairs do not apply with --sequences")
+    decisions = tracked_decisions(args.decisions)
     try:
         with tqdm(unit="track", desc="evaluate", total=args.max_tracks) as bar:
             result = evaluate_tracks(
@@ -397,6 +424,7 @@ def _evaluate_tracks(args: argparse.Namespace, out: Path) -> int:
                 args.split,
                 args.budget,
                 args.max_tracks,
+                decisions=decisions,
                 progress=bar.update,
             )
     except (FileNotFoundError, ValueError) as error:

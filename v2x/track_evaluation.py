@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -211,5 +211,5 @@ def evaluate_tracks(
         "single_frame": sequence_metrics(single),
         "tracked": sequence_metrics(tracked),
         "packet_bytes_mean": float(np.mean(sizes)),
-        "decisions": {"guided_min_probability": decisions.guided_min_probability},
+        "decisions": asdict(decisions),
     }

@@ -38,6 +38,7 @@ from nope.sensor_noise import with_noise
 from nope.tracking.config import TrackerConfig
 from nope.tracking.fixes import Fix, fix_covariance
 from nope.tracking.gating import gate_correspondences, guided_fix
+from nope.tracking.pooled import PooledMatcher
 from nope.tracking.track import CONFIDENT, PacketOutcome, TrackEstimate, TrackState
 from nope.tracking.tracker import Tracker
 
@@ -72,6 +73,10 @@ class TrackedDecisions:
     # gates some object near where it puts the teammate, its guided fixes keep it
     # confirmed, and they count as the fixes the team's trust rules ask for.
     guided_fixes: bool = False
+    # Multi-frame matching (nope.tracking.pooled): a teammate without a confident track and
+    # without a matcher's fix gets a fix from the candidates of its last frames together.
+    pooled_fixes: bool = False
+    pooled: dict | None = None  # nope.tracking.pooled.default_conf overrides
 
 
 @dataclass(frozen=True)
@@ -150,6 +155,7 @@ class TrackedEgo:
         self.tracker = Tracker(conf)
         self.decisions = decisions or TrackedDecisions()
         self.noise_conf = {**geometry.default_conf, **(noise_conf or {})}
+        self.pooled = PooledMatcher(self.decisions.pooled)
 
     def ego_odometry(self, odometry: Odometry) -> None:
         self.tracker.ego_odometry(odometry)
@@ -177,6 +183,10 @@ class TrackedEgo:
         if fix is None and confident_before and prior is not None and self.decisions.guided_fixes:
             fix = self._guided_fix(ego, mate, prediction.match_probs, prior)
             guided = fix is not None
+        if self.decisions.pooled_fixes:
+            self._pool(teammate, step, ego, mate, prediction.match_probs, mate_odometry)
+            if fix is None and not confident_before:
+                fix = self._pooled_fix(teammate, step)
         outcome = self.tracker.receive(teammate, step, odometry=mate_odometry, fix=fix)
         if fix is not None and (outcome in ACCEPTED or not confident_before):
             overlap = True
@@ -214,5 +224,29 @@ class TrackedEgo:
         )
         return None if found is None else Fix(*found, guided=True)
 
+    def _pool(self, teammate, step, ego, mate, match_probs, mate_odometry) -> None:
+        ego_noise, mate_noise = graph_noise(ego, mate, self.noise_conf)
+        self.pooled.add(
+            teammate,
+            step,
+            ego.positions,
+            mate.positions,
+            ego_noise.covariance(),
+            mate_noise.covariance(),
+            match_probs,
+            mate_odometry,
+        )
+
+    def _pooled_fix(self, teammate: Hashable, step: int) -> Fix | None:
+        def ego_pose(s: int) -> np.ndarray | None:
+            if not self.tracker.ego.has(s):
+                return None
+            pose = self.tracker.ego.pose(s)
+            return np.array([pose.x(), pose.y(), pose.theta()])
+
+        found = self.pooled.fix(teammate, step, ego_pose)
+        return None if found is None else Fix(found.pose, found.covariance, found.objects)
+
     def leave(self, teammate: Hashable) -> None:
+        self.pooled.forget(teammate)
         self.tracker.leave(teammate)
