@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from helpers import v2x
 
 from nope.sequence_metrics import KEYS
