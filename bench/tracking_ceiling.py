@@ -18,8 +18,10 @@ has a match probability of at least p.
   memory alone can add to the single-frame method.
 
 Also the share of overlapping frames before a track's first frame that shares k or more
-objects (k = 2 to 5): frames that any method verifying k shared objects first must miss.
-Writes DIR/tracking_ceiling.json.
+objects (k = 2 to 5): frames that any method verifying k shared objects first must miss;
+and the same when the k distinct objects may come over the last WINDOW_STEPS frames, as
+multi-frame matching (nope.tracking.pooled) would gather them. Writes
+DIR/tracking_ceiling.json.
 """
 
 from __future__ import annotations
@@ -41,6 +43,15 @@ from v2x.track_evaluation import load, predict_track, received_track
 PROBABILITIES = (0.05, 0.01)
 ORACLE_COVARIANCE = np.diag([0.3**2, 0.3**2, np.radians(0.5) ** 2])
 RIGHT_POSE = (2.0, 5.0)  # m, deg: a single-frame pose this close is a right fix
+WINDOW_STEPS = 10  # frames over which shared objects may add up (1 s)
+
+
+def first_with(shared: list[set[int]], k: int, window: int) -> int:
+    """The first frame whose last `window` frames share k distinct objects, or len."""
+    for i in range(len(shared)):
+        if len(set().union(*shared[max(0, i - window + 1) : i + 1])) >= k:
+            return i
+    return len(shared)
 
 
 def gated_overlap(pair, probs: np.ndarray | None, min_probability: float) -> bool:
@@ -85,15 +96,18 @@ def main(argv: list[str] | None = None) -> int:
     right.update({f"from_first_frame@{p}": 0 for p in PROBABILITIES})
     right.update({f"from_first_right_fix@{p}": 0 for p in PROBABILITIES})
     missed_before = {k: 0 for k in range(2, 6)}
+    missed_in_window = {k: 0 for k in range(2, 6)}
     for index, track in enumerate(tracks):
         if limit is not None and index >= limit:
             break
         pairs, _, _ = received_track(track, None, book)
         predictions = predict_track(model, pairs)
-        shared = [len(p.correspondences()) for p in pairs]
+        shared = [{int(p.ego_object_ids[i]) for i, _ in p.correspondences()} for p in pairs]
         for k in missed_before:
-            first = next((i for i, n in enumerate(shared) if n >= k), len(pairs))
+            first = first_with(shared, k, 1)
             missed_before[k] += sum(p.overlap for p in pairs[:first])
+            first = first_with(shared, k, WINDOW_STEPS)
+            missed_in_window[k] += sum(p.overlap for p in pairs[:first])
         fixed = False
         for pair, prediction in zip(pairs, predictions):
             fixed = fixed or right_fix(pair, prediction)
@@ -116,11 +130,19 @@ def main(argv: list[str] | None = None) -> int:
         "ceiling_if_k_shared_objects_are_needed_first": {
             str(k): 1.0 - missed / frames for k, missed in missed_before.items()
         },
+        "window_steps": WINDOW_STEPS,
+        "ceiling_if_k_shared_objects_are_needed_within_the_window": {
+            str(k): 1.0 - missed / frames for k, missed in missed_in_window.items()
+        },
     }
     for name, value in result["overlap_accuracy"].items():
         print(f"overlap accuracy, {name:28s} {value:.4f}")
     for k, value in result["ceiling_if_k_shared_objects_are_needed_first"].items():
-        print(f"ceiling if {k} shared objects must come first: {value:.4f}")
+        within = result["ceiling_if_k_shared_objects_are_needed_within_the_window"][k]
+        print(
+            f"ceiling if {k} shared objects must come first: {value:.4f} in one frame, "
+            f"{within:.4f} within {WINDOW_STEPS} frames"
+        )
     print(f"wrote {write_json(out, result)}")
     return 0
 

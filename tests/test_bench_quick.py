@@ -378,6 +378,13 @@ def test_tracking_ceiling(tmp_path, tracks_dataset, small_dataset):
     # Needing more shared objects before a first fix can only miss more frames.
     ceilings = [found["ceiling_if_k_shared_objects_are_needed_first"][str(k)] for k in (2, 3, 4, 5)]
     assert ceilings == sorted(ceilings, reverse=True)
+    # One object per frame: three distinct within a window by the third, never in one frame
+    assert tracking_ceiling.first_with([{1}, {2}, {3}], 3, 10) == 2
+    assert tracking_ceiling.first_with([{1}, {2}, {3}], 3, 1) == 3
+    assert tracking_ceiling.first_with([{1}, {1}, {1}], 2, 10) == 3  # one object, seen thrice
+    # Objects gathered over a window come sooner than in one frame, never later.
+    within = found["ceiling_if_k_shared_objects_are_needed_within_the_window"]
+    assert all(within[str(k)] >= c for k, c in zip((2, 3, 4, 5), ceilings))
     pairs = tmp_path / "pairs"
     assert tracking_ceiling.main(["--data", str(small_dataset), "--out", str(pairs)]) == 1
     assert not (pairs / "tracking_ceiling.json").exists()
