@@ -279,6 +279,16 @@ def test_a_team_budget_without_the_team_layer_is_an_error(capsys):
     assert "needs --team" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "settings, message",
+    [('{"guided": true}', "unknown setting 'guided'"), ("{oops", "is not JSON")],
+)
+def test_wrong_decision_settings_are_refused_before_anything_starts(settings, message, capsys):
+    assert main(["emulate", "--decisions", settings]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
 def test_too_many_vehicles_is_an_error(capsys):
     assert main(["emulate", "--vehicles", "30"]) == 2
     assert "connected vehicles" in capsys.readouterr().err

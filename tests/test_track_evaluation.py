@@ -44,6 +44,7 @@ def test_decision_settings_are_taken_and_recorded(tracks_dataset, tmp_path):
         (["--sequences", "--decisions", "{oops"], "--decisions is not JSON"),
         (["--sequences", "--decisions", "[1]"], "must be a JSON object"),
         (["--sequences", "--decisions", '{"guided": 1}'], "unknown setting 'guided'"),
+        (["--sequences", "--decisions", '{"pooled": {"k": 1}}'], "matching setting 'k'"),
         (["--decisions", "{}"], "--decisions needs --sequences"),
     ],
 )

@@ -271,6 +271,12 @@ def build_parser() -> argparse.ArgumentParser:
         "nope.team.TeamConfig; docs/team.md)",
     )
     p.add_argument(
+        "--decisions",
+        metavar="JSON",
+        help="a JSON object of the egos' nope.tracking.TrackedDecisions settings, "
+        """e.g. '{"guided_fixes": true}' (default: its defaults; docs/tracking.md)""",
+    )
+    p.add_argument(
         "--connect",
         action="append",
         metavar="ENDPOINT",

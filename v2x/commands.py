@@ -404,7 +404,10 @@ def tracked_decisions(text: str | None):
         raise CommandError(
             f"--decisions: unknown setting {unknown[0]!r} (known: {', '.join(sorted(known))})"
         )
-    return TrackedDecisions(**settings)
+    try:
+        return TrackedDecisions(**settings)
+    except ValueError as error:
+        raise CommandError(f"--decisions: {error}") from None
 
 
 def _evaluate_tracks(args: argparse.Namespace, out: Path) -> int:
@@ -452,6 +455,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         raise CommandError("nothing to run on this host: no vehicles, no egos and --no-channel")
     if args.team_pairs is not None and not args.team:
         raise CommandError("--team-pairs sets the team layer's budget: it needs --team")
+    tracked_decisions(args.decisions)  # refused here, before anything starts
     last = args.first_vehicle + args.vehicles
     if last > world.connected_vehicles or args.egos > world.connected_vehicles:
         raise CommandError(
@@ -506,6 +510,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         team=args.team,
         estimate_noise=not args.trust_declared_noise,
         team_pairs=args.team_pairs,
+        decisions=json.loads(args.decisions) if args.decisions else {},
         connect=args.connect or [],
         run=args.run_id,
         epoch=args.epoch,

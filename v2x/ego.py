@@ -64,6 +64,7 @@ from nope.graph import ObservationGraph
 from nope.pose import relative_pose
 from nope.sensor_noise import SensorNoise
 from nope.team import TeamConfig
+from nope.tracking.decisions import TrackedDecisions
 from v2x.ego_stats import EgoStats
 from v2x.ego_team import EgoTeam, TeamJob
 from v2x.ego_tracking import EgoTracking
@@ -106,6 +107,9 @@ class EgoConfig:
     # The team layer (v2x.ego_team): TeamConfig overrides, e.g. {"pairs_per_frame": 24};
     # None runs without it.
     team: dict[str, Any] | None = None
+    # nope.tracking.TrackedDecisions overrides of its own tracks and the team's, e.g.
+    # {"guided_fixes": True}
+    decisions: dict[str, Any] = field(default_factory=dict)
     # A batch that carries teammate pairs is sized to take about this long at the worker:
     # the ego's own pairs of a step arrive within some 50 ms and need most of the rest of
     # the 100 ms step, so a teammate pair must not hold them up for more than this.
@@ -161,11 +165,12 @@ class Ego:
         self.own = str(config.vehicle)
         self.inbox: queue.SimpleQueue[Arrival] = queue.SimpleQueue()
         self.membership: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
-        self.tracking = EgoTracking(log.event, config.vehicle)
+        decisions = TrackedDecisions(**config.decisions)
+        self.tracking = EgoTracking(log.event, config.vehicle, decisions=decisions)
         self.team: EgoTeam | None = None
         if config.team is not None:
             conf = TeamConfig(**config.team)
-            self.team = EgoTeam(log.event, config.vehicle, conf, config.history_steps)
+            self.team = EgoTeam(log.event, config.vehicle, conf, config.history_steps, decisions)
         # A secured run trusts only packets signed by the run's vehicles.
         self.verifier = verifier_for(config.keys) if config.keys is not None else None
         self.history: OrderedDict[int, tuple[Observation, Snapshot]] = OrderedDict()

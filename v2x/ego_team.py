@@ -47,7 +47,7 @@ from nope.sequence_metrics import pose_errors
 from nope.team import TeamConfig, TeamEgo, direct_edges
 from nope.team.schedule import Pair
 from nope.tracking import Tracker
-from nope.tracking.decisions import FrameDecision
+from nope.tracking.decisions import FrameDecision, TrackedDecisions
 from v2x.ego_tracking import COVARIANCE_DIGITS, POSE_DECIMALS, rounded
 
 LAG_STEPS = 3  # the team frame runs 300 ms behind the ego's observation
@@ -100,11 +100,16 @@ class EgoTeam:
     """TeamEgo fed from the ego process, and the packets it needs."""
 
     def __init__(
-        self, emit: Callable[..., None], ego: int, conf: TeamConfig, keep_steps: int
+        self,
+        emit: Callable[..., None],
+        ego: int,
+        conf: TeamConfig,
+        keep_steps: int,
+        decisions: TrackedDecisions | None = None,
     ) -> None:
         self.emit = emit
         self.ego_id = ego
-        self.team = TeamEgo(ego, conf)
+        self.team = TeamEgo(ego, conf, decisions=decisions)
         self.keep_steps = keep_steps
         self.packets: dict[int, dict[int, Packet]] = {}  # step -> teammate -> packet
         self.planned: _Planned | None = None

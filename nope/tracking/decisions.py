@@ -39,6 +39,7 @@ from nope.tracking.config import TrackerConfig
 from nope.tracking.fixes import Fix, fix_covariance
 from nope.tracking.gating import gate_correspondences, guided_fix
 from nope.tracking.pooled import PooledMatcher
+from nope.tracking.pooled import default_conf as pooled_conf
 from nope.tracking.track import CONFIDENT, PacketOutcome, TrackEstimate, TrackState
 from nope.tracking.tracker import Tracker
 
@@ -77,6 +78,11 @@ class TrackedDecisions:
     # without a matcher's fix gets a fix from the candidates of its last frames together.
     pooled_fixes: bool = False
     pooled: dict | None = None  # nope.tracking.pooled.default_conf overrides
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.pooled or {}) - set(pooled_conf))
+        if unknown:
+            raise ValueError(f"unknown multi-frame matching setting {unknown[0]!r}")
 
 
 @dataclass(frozen=True)

@@ -161,6 +161,7 @@ class Orchestrator:
                 checkpoint=o.checkpoint,
                 geomatch={} if o.alternatives is None else {"alternatives": o.alternatives},
                 team=o.team_config(),
+                decisions=o.decisions,
                 estimate_noise=o.estimate_noise,
                 log_path=str(self.parts / f"ego-{k}.jsonl"),
                 keys=keys,

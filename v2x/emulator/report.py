@@ -470,6 +470,7 @@ class Report:
                 "checkpoint": o.checkpoint,
                 "alternatives": o.alternatives,
                 "estimate_noise": o.estimate_noise,
+                "decisions": o.decisions,
                 "connect": o.connect,
                 "interrupted": interrupted,
                 "team": sorted(self.team, key=vehicle_order),
