@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 import codec
+from nope.tracking.decisions import TrackedDecisions
 from v2x.ego import Ego, EgoConfig, Waiting
 from v2x.inference_worker import BatchResult, PairResult
 from v2x.runtime import EventLog, RunClock
@@ -81,3 +82,12 @@ def test_the_ego_stops_within_the_time_the_orchestrator_gives_it():
 
     # its last batch, then its worker, with a second to spare for its Zenoh session
     assert RESULT_WAIT_AT_STOP_S + CLOSE_WAIT_S + 1.0 <= STOP_TIMEOUT_S
+
+
+def test_the_egos_decision_settings_reach_its_own_tracks_and_the_teams():
+    world = World(None, SEED)
+    settings = {"guided_fixes": True, "guided_min_fixes": 4}
+    config = EgoConfig("run", 0, [], world.config, SEED, 1.0, 2.0, team={}, decisions=settings)
+    ego = Ego(config, StandInWorker([]), world, EventLog(None, "ego-0"))
+    assert ego.tracking.tracked.decisions == TrackedDecisions(**settings)
+    assert ego.team is not None and ego.team.team._track_args[1] == ego.tracking.tracked.decisions
