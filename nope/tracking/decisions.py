@@ -230,7 +230,16 @@ class TrackedEgo:
         )
         return None if found is None else Fix(*found, guided=True)
 
-    def _pool(self, teammate, step, ego, mate, match_probs, mate_odometry) -> None:
+    def _pool(
+        self,
+        teammate: Hashable,
+        step: int,
+        ego: ObservationGraph,
+        mate: ObservationGraph,
+        match_probs: np.ndarray | None,
+        mate_odometry: Odometry | None,
+    ) -> None:
+        """Every frame joins the teammate's multi-frame window."""
         ego_noise, mate_noise = graph_noise(ego, mate, self.noise_conf)
         self.pooled.add(
             teammate,
