@@ -109,12 +109,12 @@ def test_a_pair_answered_after_its_frame_is_still_decided_and_counted_late():
     assert decided.count(first["step"]) == 3  # the late one went to its pair's track too
 
 
-def test_the_budget_probes_for_room_only_after_the_worker_took_all_that_was_queued():
-    assert next_budget(24, queued=6, taken=6) == 7
-    assert next_budget(24, queued=24, taken=24) == 24  # never past pairs_per_frame
-    assert next_budget(24, queued=7, taken=5) == 5
-    assert next_budget(24, queued=3, taken=0) == 0
-    assert next_budget(24, queued=0, taken=0) == 1  # a starved frame tries again
+def test_the_budget_probes_for_room_only_after_the_worker_answered_all_that_was_queued():
+    assert next_budget(24, queued=6, answered=6) == 7
+    assert next_budget(24, queued=24, answered=24) == 24  # never past pairs_per_frame
+    assert next_budget(24, queued=7, answered=5) == 5
+    assert next_budget(24, queued=3, answered=0) == 0
+    assert next_budget(24, queued=0, answered=0) == 1  # a starved frame tries again
 
 
 def test_a_path_of_overlapping_views_joins_members_to_the_ego():

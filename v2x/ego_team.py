@@ -19,9 +19,9 @@ behind its own observation so that the packets of that step have arrived:
   had no room for by the end of its frame waits one more frame, after that frame's own
   pairs (`CARRY_FRAMES`): the room the ego's own pairs leave varies from step to step, and
   the pair's answer still serves its track. One not handed to the worker by then is
-  unscored. How many pairs a frame plans follows what the worker took (`next_budget`):
-  as many as it took during the previous frame, or one more when it took all that was
-  queued, at most `pairs_per_frame`, less the pairs carried over. A machine too busy for
+  unscored. How many pairs a frame plans follows what the worker answered
+  (`next_budget`): as many as it answered during the previous frame, or one more when it
+  answered as many as were queued, at most `pairs_per_frame`, less the pairs carried over. A machine too busy for
   the whole budget spends it on the pairs the schedule ranks first (live tracks), not on
   a queue that goes stale.
 
@@ -90,10 +90,11 @@ class _Planned:
     count: int = 0  # jobs planned
 
 
-def next_budget(cap: int, queued: int, taken: int) -> int:
-    """Teammate pairs to queue for the next frame: ADAPT_STEP more when the worker took
-    every pair queued during this one (it may have more room), else as many as it took."""
-    return min(cap, queued + ADAPT_STEP) if taken >= queued else taken
+def next_budget(cap: int, queued: int, answered: int) -> int:
+    """Teammate pairs to queue for the next frame: ADAPT_STEP more when the worker answered
+    as many pairs during this one as were queued (it may have more room), else as many as
+    it answered. Answers, not pairs handed over: a pair handed over may still be waiting."""
+    return min(cap, queued + ADAPT_STEP) if answered >= queued else answered
 
 
 class EgoTeam:
@@ -115,8 +116,9 @@ class EgoTeam:
         self.planned: _Planned | None = None
         # Jobs of finished frames not yet taken, each with the frames it may still wait
         self.carried: list[tuple[TeamJob, int]] = []
+        self.carry_frames = CARRY_FRAMES
         self.queued = 0  # jobs queued for the worker at the last plan: planned and carried
-        self.taken = 0  # jobs the worker took since the last plan
+        self.answered = 0  # jobs the worker answered since the last plan, late or not
         self.budget = conf.pairs_per_frame  # this frame's: follows what the worker took
         self.late_since_frame = 0  # pairs of finished frames decided since the last frame
         self.stats = TeamStats()
@@ -157,7 +159,6 @@ class EgoTeam:
         more = max(0, count - len(jobs))
         jobs += [job for job, _ in self.carried[:more]]
         self.carried = self.carried[more:]
-        self.taken += len(jobs)
         return jobs
 
     def lost(self, jobs: list[TeamJob]) -> None:
@@ -171,6 +172,7 @@ class EgoTeam:
         was finished still goes to the pair's track, at its own step (the tracker takes
         late packets), so that the frames after it have it."""
         started = time.perf_counter()
+        self.answered += 1
         planned = self.planned
         in_time = planned is not None and job.step == planned.step
         if in_time:
@@ -206,9 +208,10 @@ class EgoTeam:
         started = time.perf_counter()
         if self.planned is not None:
             self._finish(self.planned, tracker, truth)
-            self.budget = next_budget(self.team.conf.pairs_per_frame, self.queued, self.taken)
+            cap = self.team.conf.pairs_per_frame
+            self.budget = next_budget(cap, self.queued, self.answered)
             self.planned = None
-        self.taken = 0
+        self.answered = 0
         t = step - LAG_STEPS
         for old in [s for s in self.packets if s < t - self.keep_steps]:
             del self.packets[old]
@@ -229,9 +232,13 @@ class EgoTeam:
     def _finish(self, planned: _Planned, tracker: Tracker, truth) -> None:
         t = planned.step
         # Carried jobs out of frames to wait never reach the worker; the frame's own wait on
-        self.stats.pairs_unscored += sum(left == 0 for _, left in self.carried)
+        expired = sum(left == 0 for _, left in self.carried)
         self.carried = [(job, left - 1) for job, left in self.carried if left > 0]
-        self.carried += [(job, CARRY_FRAMES - 1) for job in planned.jobs]
+        if self.carry_frames > 0:
+            self.carried += [(job, self.carry_frames - 1) for job in planned.jobs]
+        else:
+            expired += len(planned.jobs)
+        self.stats.pairs_unscored += expired
         late, self.late_since_frame = self.late_since_frame, 0
         began = time.perf_counter()
         try:
