@@ -86,7 +86,7 @@ def test_the_ego_stops_within_the_time_the_orchestrator_gives_it():
 
 def test_the_egos_decision_settings_reach_its_own_tracks_and_the_teams():
     world = World(None, SEED)
-    settings = {"guided_fixes": True, "guided_min_fixes": 4}
+    settings = {"guided_fixes": False, "guided_min_fixes": 4}
     config = EgoConfig("run", 0, [], world.config, SEED, 1.0, 2.0, team={}, decisions=settings)
     ego = Ego(config, StandInWorker([]), world, EventLog(None, "ego-0"))
     assert ego.tracking.tracked.decisions == TrackedDecisions(**settings)

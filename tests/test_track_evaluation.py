@@ -30,12 +30,12 @@ def test_a_dataset_of_pairs_is_refused(small_dataset, tmp_path):
 
 def test_decision_settings_are_taken_and_recorded(tracks_dataset, tmp_path):
     out = tmp_path / "m.json"
-    settings = '{"guided_fixes": true, "pooled_fixes": true, "pooled": {"min_objects": 6}}'
+    settings = '{"guided_fixes": false, "pooled_fixes": true, "pooled": {"min_objects": 6}}'
     result = v2x("evaluate", "--data", tracks_dataset, "--sequences", "--max-tracks", "1",
                  "--decisions", settings, "--json", out)  # fmt: skip
     assert result.returncode == 0, result.stderr
     decisions = json.loads(out.read_text())["decisions"]
-    assert decisions["guided_fixes"] and decisions["pooled"] == {"min_objects": 6}
+    assert not decisions["guided_fixes"] and decisions["pooled"] == {"min_objects": 6}
 
 
 @pytest.mark.parametrize(

@@ -21,9 +21,9 @@ behind its own observation so that the packets of that step have arrived:
   the pair's answer still serves its track. One not handed to the worker by then is
   unscored. How many pairs a frame plans follows what the worker answered
   (`next_budget`): as many as it answered during the previous frame, or one more when it
-  answered as many as were queued, at most `pairs_per_frame`, less the pairs carried over. A machine too busy for
-  the whole budget spends it on the pairs the schedule ranks first (live tracks), not on
-  a queue that goes stale.
+  answered as many as were queued, at most `pairs_per_frame`, less the pairs carried
+  over. A machine too busy for the whole budget spends it on the pairs the schedule ranks
+  first (live tracks), not on a queue that goes stale.
 
 Every packet's odometry feeds its sender's own tracks (TeamEgo.teammate_odometry), and
 every decision on the ego's own pairs is evidence for or against the ego's track

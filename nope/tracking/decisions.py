@@ -65,15 +65,18 @@ class TrackedDecisions:
     guided_min_fixes: int = 3
     # Guided fixes: a confident track without a matcher's fix takes the correspondences its
     # prediction allows as a fix of their own (nope.tracking.gating.guided_fix), so that
-    # one or two shared objects hold a coasting track. Off: they also hold wrong tracks.
-    # On the 300 training tracks of tracks8080 and the validation set of seed 4242 they
-    # raised pose availability from 0.989 / 0.974 to 0.992 / 0.979, and in `v2x emulate
-    # --vehicles 8 --duration 30 --seed 2` from 0.804 to 0.908; but in `v2x bench team`
-    # the team's false-pose rate rose from 0 and 0.03 % to 29 % and 27 % at 8 and 16
-    # vehicles (the pairwise one from 19 and 26 % to 22 and 27 %): a look-alike track
-    # gates some object near where it puts the teammate, its guided fixes keep it
-    # confirmed, and they count as the fixes the team's trust rules ask for.
-    guided_fixes: bool = False
+    # one or two shared objects hold a coasting track. They are fused, but are no evidence
+    # for or against the track: they do not add to its fix count, which confirms tracks
+    # and makes team edges, nor clear the team's contradiction count (when they counted,
+    # `v2x bench team`'s false-pose rate rose from 0 and 0.03 % to 29 % and 27 % at 8 and
+    # 16 vehicles: a look-alike track kept confirming itself). On the 300 training tracks
+    # of tracks8080 and the validation set of seed 4242: pose availability 0.990 / 0.979
+    # instead of 0.989 / 0.974, false-track rate 0.02 / 0.21 % instead of 0.04 / 0.21 %;
+    # on the team's development towns (`v2x bench team --seed 5100`, `--seed 3100`), team
+    # availability 0.608 / 0.847 at 8 vehicles and 0.503 / 0.738 at 16 instead of 0.608 /
+    # 0.848 and 0.503 / 0.749, false poses 0 / 10.1 % and 0.6 / 0.08 % instead of 0 / 9.1 %
+    # and 1.7 / 0 %.
+    guided_fixes: bool = True
     # Multi-frame matching (nope.tracking.pooled): a teammate without a confident track and
     # without a matcher's fix gets a fix from the candidates of its last frames together.
     pooled_fixes: bool = False
