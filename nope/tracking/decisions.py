@@ -188,10 +188,10 @@ class TrackedEgo:
         )
         prior = self.tracker.predict(teammate, step, mate_odometry) if gating else None
         fix = matcher_fix(ego, mate, prediction, self.noise_conf)
-        guided = False
+        guided, gated = False, None  # gated: did the prior's gate allow a likely pair?
         if fix is None and confident_before and prior is not None and self.decisions.guided_fixes:
             fix = self._guided_fix(ego, mate, prediction.match_probs, prior)
-            guided = fix is not None
+            guided = gated = fix is not None
         if self.decisions.pooled_fixes:
             self._pool(teammate, step, ego, mate, prediction.match_probs, mate_odometry)
             if fix is None and not confident_before:
@@ -199,6 +199,8 @@ class TrackedEgo:
         outcome = self.tracker.receive(teammate, step, odometry=mate_odometry, fix=fix)
         if fix is not None and (outcome in ACCEPTED or not confident_before):
             overlap = True
+        elif gated is not None:  # a guided fix was sought under this very gate
+            overlap = guided = gated
         else:  # no fix, or one a confident track rejected: what does the prior allow?
             guided = prior is not None and guided_overlap(
                 ego,
