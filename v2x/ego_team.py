@@ -51,7 +51,7 @@ from nope.tracking.decisions import FrameDecision, TrackedDecisions
 from v2x.ego_tracking import COVARIANCE_DIGITS, POSE_DECIMALS, rounded
 
 LAG_STEPS = 3  # the team frame runs 300 ms behind the ego's observation
-ADAPT_STEP = 1  # after a frame whose queued pairs were all taken, plan this many more
+ADAPT_STEP = 1  # after a frame whose queued pairs were all answered, plan this many more
 # A planned pair not yet taken by the worker when its frame finishes waits this many more
 # frames before it counts as unscored. One: it absorbs a step of little room, and a longer
 # queue would carry answers too stale to help their frames.
@@ -87,7 +87,6 @@ class _Planned:
     jobs: list[TeamJob]  # not yet handed to the worker
     decided: set[Pair] = field(default_factory=set)
     out: int = 0  # jobs handed to the worker and not back yet
-    count: int = 0  # jobs planned
 
 
 def next_budget(cap: int, queued: int, answered: int) -> int:
@@ -119,7 +118,7 @@ class EgoTeam:
         self.carry_frames = CARRY_FRAMES
         self.queued = 0  # jobs queued for the worker at the last plan: planned and carried
         self.answered = 0  # jobs the worker answered since the last plan, late or not
-        self.budget = conf.pairs_per_frame  # this frame's: follows what the worker took
+        self.budget = conf.pairs_per_frame  # this frame's: follows what the worker answered
         self.late_since_frame = 0  # pairs of finished frames decided since the last frame
         self.stats = TeamStats()
         self.errors = 0
@@ -224,7 +223,7 @@ class EgoTeam:
                 self._error("pairs", t, error)
                 chosen = []
             jobs = [TeamJob(t, p, arrived[p[0]].graph, arrived[p[1]].graph) for p in chosen]
-            self.planned = _Planned(t, jobs, count=len(jobs))
+            self.planned = _Planned(t, jobs)
             self.stats.pairs_planned += len(jobs)
         self.queued = self.waiting
         self.stats.team_s += time.perf_counter() - started
