@@ -1,7 +1,8 @@
 """`v2x`: the single front door of nope-v2x: every subcommand's flags, and main().
 
-What each subcommand does is in v2x.commands. Imports of Zenoh's sessions, the world and
-torch stay inside the commands: `v2x --help` must not pay them.
+What each subcommand does is in v2x.commands (and v2x.emulate_commands for `emulate`,
+`keys` and `router`). Imports of Zenoh's sessions, the world and torch stay inside the
+commands: `v2x --help` must not pay them.
 """
 
 from __future__ import annotations
@@ -25,15 +26,13 @@ from v2x.commands import (
     CommandError,
     cmd_bench,
     cmd_dataset,
-    cmd_emulate,
     cmd_evaluate,
-    cmd_keys,
-    cmd_router,
     cmd_scenarios,
     cmd_show,
     cmd_stats,
     cmd_train,
 )
+from v2x.emulate_commands import cmd_emulate, cmd_keys, cmd_router
 from v2x.emulator.options import EmulateOptions
 from v2x.outputs import OutputError
 from v2x.shaper import DROP_POLICIES, MODES
