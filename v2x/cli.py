@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--decisions",
         metavar="JSON",
         help="with --sequences: a JSON object of nope.tracking.TrackedDecisions settings, "
-        """e.g. '{"guided_fixes": true}' (default: its defaults)""",
+        """e.g. '{"guided_fixes": false}' (default: its defaults)""",
     )
     p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
     p.set_defaults(run=cmd_evaluate)
@@ -273,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--decisions",
         metavar="JSON",
         help="a JSON object of the egos' nope.tracking.TrackedDecisions settings, "
-        """e.g. '{"guided_fixes": true}' (default: its defaults; docs/tracking.md)""",
+        """e.g. '{"guided_fixes": false}' (default: its defaults; docs/tracking.md)""",
     )
     p.add_argument(
         "--connect",

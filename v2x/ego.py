@@ -108,7 +108,7 @@ class EgoConfig:
     # None runs without it.
     team: dict[str, Any] | None = None
     # nope.tracking.TrackedDecisions overrides of its own tracks and the team's, e.g.
-    # {"guided_fixes": True}
+    # {"guided_fixes": False}
     decisions: dict[str, Any] = field(default_factory=dict)
     # A batch that carries teammate pairs is sized to take about this long at the worker:
     # the ego's own pairs of a step arrive within some 50 ms and need most of the rest of

@@ -30,7 +30,7 @@ class EmulateOptions:
     team: bool = False  # the egos run the team layer (v2x.ego_team)
     estimate_noise: bool = True  # the egos estimate teammates' sensor noise (v2x.ego)
     team_pairs: int | None = None  # its teammate pairs per frame; None: TeamConfig's
-    # the egos' nope.tracking.TrackedDecisions overrides, e.g. {"guided_fixes": True}
+    # the egos' nope.tracking.TrackedDecisions overrides, e.g. {"guided_fixes": False}
     decisions: dict = field(default_factory=dict)
     connect: list[str] = field(default_factory=list)  # empty: start an embedded router
     run: str | None = None  # run id; random when None
