@@ -276,12 +276,12 @@ class Track:
         mean, covariance = self._fix_factor(step, fix)
         innovation = gtsam.Pose2.Logmap(prediction[0].between(mean))
         chi2 = float(innovation @ np.linalg.solve(prediction[1] + covariance, innovation))
+        agrees = chi2 <= self.conf.gate_chi2
         if fix.guided:  # fused if it agrees, never evidence for or against the track
-            agrees = chi2 <= self.conf.gate_chi2
             if agrees:
                 return PacketOutcome.ACCEPTED, (mean, covariance)
             return PacketOutcome.REJECTED, None
-        if chi2 <= self.conf.gate_chi2:
+        if agrees:
             self.accepted_fixes += 1
             self.rejections_in_row = 0
             self.last_fix_step = max(self.last_fix_step, step)

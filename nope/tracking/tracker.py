@@ -93,7 +93,7 @@ class Tracker:
         outcome = track.receive(step, odometry, fix)
         if confident and (outcome is PacketOutcome.REJECTED or teammate in self._challengers):
             # A guided fix the track rejects is the track's own guess gone wrong: no challenger
-            real = outcome is PacketOutcome.REJECTED and not (fix is not None and fix.guided)
+            real = outcome is PacketOutcome.REJECTED and not fix.guided  # rejected: a fix came
             rejected = fix if real else None
             return self._challenge(teammate, step, odometry, rejected) or outcome
         return outcome
