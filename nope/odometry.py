@@ -48,19 +48,23 @@ class OdometryNoise:
     gyro_bias_sigma_deg_s: float = 0.02  # 1 sigma
     gyro_noise_deg_s_per_sqrt_hz: float = 0.008  # rate noise density
 
-    def increment_covariance(self, motion: np.ndarray, seconds: float) -> np.ndarray:
+    def increment_covariance(
+        self, motion: np.ndarray, seconds: float, constant_weight: float = 1.0
+    ) -> np.ndarray:
         """[3 x 3] covariance of a measured motion [3] (in the frame it started from) that
         took `seconds`: along the track the scale error and the distance noise; in yaw the
         gyro's bias and noise over the interval; across the track the yaw error's effect
-        on the way (the midpoint rule's half of it), correlated with the yaw error."""
+        on the way (the midpoint rule's half of it), correlated with the yaw error.
+        `constant_weight` scales the variance of the constant errors (the scale error and
+        the gyro's bias) against the white noise: nope.tracking.motion spreads them."""
         distance = math.hypot(float(motion[0]), float(motion[1]))
-        along = (self.wheel_scale_sigma * distance) ** 2
+        along = constant_weight * (self.wheel_scale_sigma * distance) ** 2
         along += self.wheel_noise_m_per_sqrt_m**2 * distance
         bias, noise = (
             math.radians(self.gyro_bias_sigma_deg_s),
             math.radians(self.gyro_noise_deg_s_per_sqrt_hz),
         )
-        yaw = (bias * seconds) ** 2 + noise**2 * seconds
+        yaw = constant_weight * (bias * seconds) ** 2 + noise**2 * seconds
         local = np.array(
             [
                 [along + MIN_SIGMA_M**2, 0.0, 0.0],

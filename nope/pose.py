@@ -14,6 +14,9 @@ import numpy as np
 
 def quaternion_from_yaw(yaw: float | np.ndarray) -> np.ndarray:
     """Rotation about +z by `yaw` radians: [..., 4]."""
+    if np.ndim(yaw) == 0:  # Python floats: several times faster than 0-d array arithmetic
+        half = 0.5 * float(yaw)
+        return np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
     half = 0.5 * np.asarray(yaw, dtype=np.float64)
     zeros = np.zeros_like(half)
     return np.stack([np.cos(half), zeros, zeros, np.sin(half)], axis=-1)

@@ -493,6 +493,53 @@ def test_predict_carries_the_newest_pose_forward():
     assert tracker.predict(MATE, 21) is None  # no ego odometry of that step yet
 
 
+def test_predicting_a_step_before_receiving_it_changes_nothing():
+    # The ego predicts every packet's step before the packet goes in (prior-guided
+    # matching), and may predict a step whose packet is late or lost. The track carries
+    # its pose once for a prediction and the packet that follows it; the predictions
+    # must change nothing, whatever came in between.
+    drive = make_drive(seed=21, steps=60)
+    plain, predicting = Tracker(), Tracker()
+    # Packets 4, 11, 18, ... arrive 3 steps late; the two after each carry no odometry
+    # (the track guesses their motion); every 11th step a packet comes again, with a fix,
+    # for a step the track has; a step's own packet has no fix every fifth step.
+    late = {k + 3: k for k in range(drive.steps) if k % 7 == 4}  # arrival -> capture
+    for step in range(drive.steps):
+        for tracker in (plain, predicting):
+            tracker.ego_odometry(drive.ego_odometry[step])
+        # by the teammate's odometry of the step, or by a guess without it
+        predicting.predict(MATE, step, drive.mate_odometry[step] if step % 2 else None)
+        captured = [late[step]] if step in late else []
+        if step % 11 == 10:
+            captured.append(step - 2)
+        if step % 7 != 4:
+            captured.append(step)
+        for k in captured:
+            fix = drive.fixes[k] if k % 5 or k != step else None
+            odometry = None if k % 7 in (5, 6) else drive.mate_odometry[k]
+            outcomes = [tracker.receive(MATE, k, odometry, fix) for tracker in (plain, predicting)]
+            assert outcomes[0] is outcomes[1]
+        frames = plain.frame(step), predicting.frame(step)
+        assert len(frames[0]) == len(frames[1])
+        for a, b in zip(*frames):
+            np.testing.assert_array_equal(a.pose, b.pose)
+            np.testing.assert_array_equal(a.covariance, b.covariance)
+            assert a.state is b.state
+    assert plain.state(MATE) is TrackState.CONFIRMED
+
+
+def test_the_largest_eigenvalue_in_closed_form():
+    from nope.tracking.track import largest_eigenvalue_2x2
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        root = rng.normal(size=(2, 2)) * rng.uniform(0.01, 10.0)
+        matrix = root @ root.T
+        assert largest_eigenvalue_2x2(matrix) == pytest.approx(
+            np.linalg.eigvalsh(matrix).max(), rel=1e-9, abs=1e-12
+        )
+
+
 def point_noise(points):
     from nope.geometry import PointNoise
 
@@ -521,6 +568,34 @@ def test_gating_keeps_a_true_correspondence_and_refuses_a_look_alike():
     assert gate_correspondences(ego_points, mate_points, predicted, vague, ego_noise, mate_noise)[
         0, 2
     ]
+
+
+def test_the_gate_distance_is_each_pairs_own_mahalanobis_distance():
+    from nope.tracking.fixes import residual_jacobians
+    from nope.tracking.gating import correspondence_mahalanobis2
+
+    rng = np.random.default_rng(4)
+    ego_points, mate_points = rng.normal(0, 20, (6, 3)), rng.normal(0, 20, (5, 3))
+    pose = np.array([12.0, -3.0, 0.4])
+    root = rng.normal(size=(3, 3)) * 0.3
+    covariance = root @ root.T
+    ego_noise, mate_noise = point_noise(ego_points), point_noise(mate_points)
+    got = correspondence_mahalanobis2(
+        ego_points, mate_points, pose, covariance, ego_noise, mate_noise
+    )
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    rotation = np.array([[c, -s], [s, c]])
+    for i, e in enumerate(ego_points):
+        for j, m in enumerate(mate_points):
+            residual = rotation @ m[:2] + pose[:2] - e[:2]
+            jacobian = residual_jacobians(m[None], pose)[0]
+            total = (
+                ego_noise.covariance()[i, :2, :2]
+                + rotation @ mate_noise.covariance()[j, :2, :2] @ rotation.T
+                + jacobian @ covariance @ jacobian.T
+            )
+            expected = residual @ np.linalg.solve(total, residual)
+            assert got[i, j] == pytest.approx(expected, rel=1e-9)
 
 
 def test_a_guided_fix_pulls_the_prediction_toward_the_objects_it_allows():

@@ -146,10 +146,13 @@ def guided_overlap(
     """Does a correspondence the prior allows have a match probability of min_probability?"""
     if match_probs is None or not match_probs.size:
         return False
+    likely = match_probs >= min_probability
+    if not likely.any():  # no pair is likely enough, wherever the gate would put it
+        return False
     allowed = gate_correspondences(
         ego.positions, mate.positions, prior[0], prior[1], *graph_noise(ego, mate, noise_conf)
     )
-    return bool(np.any(allowed & (match_probs >= min_probability)))
+    return bool(np.any(allowed & likely))
 
 
 class TrackedEgo:

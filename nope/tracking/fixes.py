@@ -54,10 +54,15 @@ def residual_covariances(
 ) -> np.ndarray:
     """Ground-plane covariance [.. x 2 x 2] of R m + t - e for fixed (R, t):
     C_e + R C_m R^T, on their broadcast shapes."""
+    return ego_covariances[..., :2, :2] + turned_covariances(mate_covariances, yaw)
+
+
+def turned_covariances(covariances: np.ndarray, yaw: float) -> np.ndarray:
+    """The ground-plane part [.. x 2 x 2] of point covariances [.. x 3 x 3] turned by a
+    yaw: R C R^T."""
     c, s = np.cos(yaw), np.sin(yaw)
     rotation = np.array([[c, -s], [s, c]])
-    turned = rotation @ mate_covariances[..., :2, :2] @ rotation.T
-    return ego_covariances[..., :2, :2] + turned
+    return rotation @ covariances[..., :2, :2] @ rotation.T
 
 
 def fix_covariance(

@@ -25,6 +25,7 @@ from nope.tracking.fixes import (
     point_covariances,
     residual_covariances,
     residual_jacobians,
+    turned_covariances,
 )
 
 GATE_CHI2_2DOF = 9.21  # chi^2 with 2 degrees of freedom at 99 %
@@ -57,11 +58,13 @@ def correspondence_mahalanobis2(
     residual = moved(mate, pose)[None, :, :] - ego[:, None, :2]  # [N x M x 2]
     jacobians = residual_jacobians(mate, pose)  # [M x 2 x 3]
     of_pose = jacobians @ covariance @ jacobians.transpose(0, 2, 1)  # [M x 2 x 2]
-    of_points = residual_covariances(
-        point_covariances(ego_noise, n)[:, None], point_covariances(mate_noise, m)[None], pose[2]
-    )  # [N x M x 2 x 2]
-    total = of_points + of_pose[None]
-    a, b, d = total[..., 0, 0], total[..., 0, 1], total[..., 1, 1]
+    # The residual's covariance is the ego side's [N x 2 x 2] plus the teammate side's
+    # [M x 2 x 2], R C_m R^T + J P J^T: only its three entries are formed, [N x M] each.
+    ego_side = point_covariances(ego_noise, n)[:, :2, :2]
+    mate_side = turned_covariances(point_covariances(mate_noise, m), pose[2]) + of_pose
+    a = ego_side[:, None, 0, 0] + mate_side[None, :, 0, 0]
+    b = ego_side[:, None, 0, 1] + mate_side[None, :, 0, 1]
+    d = ego_side[:, None, 1, 1] + mate_side[None, :, 1, 1]
     x, y = residual[..., 0], residual[..., 1]
     return (d * x * x - 2.0 * b * x * y + a * y * y) / (a * d - b * b)
 
@@ -114,8 +117,11 @@ def guided_fix(
     ego, mate = np.asarray(ego_points, np.float64), np.asarray(mate_points, np.float64)
     if not (len(ego) and len(mate)) or match_probs is None or not np.size(match_probs):
         return None
+    likely = np.asarray(match_probs) >= min_probability
+    if not likely.any():  # no pair is likely enough, wherever the gate would put it
+        return None
     distances = correspondence_mahalanobis2(ego, mate, pose, covariance, ego_noise, mate_noise)
-    allowed = (distances <= chi2) & (np.asarray(match_probs) >= min_probability)
+    allowed = (distances <= chi2) & likely
     if not allowed.any():
         return None
     rows, cols = linear_sum_assignment(np.where(allowed, distances, 1e9))

@@ -48,6 +48,7 @@ class TeammateGraph:
         self._links: dict[tuple[int, int], int] = {}  # (k1, k2) -> factor index
         self._covariances: dict[int, np.ndarray] = {}  # cache, cleared by every update
         self.steps: list[int] = []  # the variables in the window, oldest first
+        self.updates = 0  # how many times the graph has changed
         if conf.robust_loss == "huber":
             self._loss = gtsam.noiseModel.mEstimator.Huber.Create(conf.robust_threshold)
         elif conf.robust_loss == "cauchy":
@@ -99,8 +100,9 @@ class TeammateGraph:
             values.insert(key(new_step), initial)
             stamps[key(new_step)] = new_step * self.conf.step_seconds
         self._smoother.update(factors, values, stamps, remove)
+        self.updates += 1
         self._covariances.clear()
-        self.steps = sorted(gtsam.Symbol(k).index() for k in self._smoother.timestamps())
+        self.steps = sorted(gtsam.symbolIndex(k) for k in self._smoother.timestamps())
         self._links = {
             link: index
             for link, index in self._links.items()

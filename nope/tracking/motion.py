@@ -21,8 +21,7 @@ acceleration a; before any twist is known, standing still with an unknown speed.
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -32,24 +31,13 @@ from nope.tracking.config import TrackerConfig
 from nope.tracking.se2 import symmetric, tangent_covariance, to_pose2
 
 
-@functools.lru_cache(maxsize=8)
-def _split(noise: OdometryNoise) -> tuple[OdometryNoise, OdometryNoise]:
-    """The noise model's white part and its constant part (each with the other zeroed)."""
-    white = replace(noise, wheel_scale_sigma=0.0, gyro_bias_sigma_deg_s=0.0)
-    constant = replace(noise, wheel_noise_m_per_sqrt_m=0.0, gyro_noise_deg_s_per_sqrt_hz=0.0)
-    return white, constant
-
-
 def odometry_covariance(
     motion: np.ndarray, seconds: float, noise: OdometryNoise, bias_horizon_s: float
 ) -> np.ndarray:
     """The component covariance [3 x 3] of a measured motion [3] that took `seconds`, with
     the constant errors' share spread over `bias_horizon_s` (see the module's docstring)."""
-    white, constant = _split(noise)
-    floor = np.diag([MIN_SIGMA_M**2, MIN_SIGMA_M**2, MIN_SIGMA_RAD**2])  # in both: count once
     spread = max(1.0, bias_horizon_s / seconds) if seconds > 0 else 1.0
-    of_constants = constant.increment_covariance(motion, seconds) - floor
-    return symmetric(white.increment_covariance(motion, seconds) + spread * of_constants)
+    return symmetric(noise.increment_covariance(motion, seconds, constant_weight=spread))
 
 
 def measured_motion(

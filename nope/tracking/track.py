@@ -36,6 +36,7 @@ Rules (the thresholds are TrackerConfig's):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable
 from dataclasses import dataclass
 from enum import Enum
@@ -57,6 +58,13 @@ from nope.tracking.se2 import (
     to_pose2,
     transport,
 )
+
+
+def largest_eigenvalue_2x2(matrix: np.ndarray) -> float:
+    """The larger eigenvalue of a symmetric [2 x 2] matrix, in closed form (numpy's general
+    solver costs more than the rest of a frame's rules)."""
+    a, b, d = float(matrix[0, 0]), float(matrix[0, 1]), float(matrix[1, 1])
+    return 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)
 
 
 class TrackState(str, Enum):
@@ -128,6 +136,7 @@ class Track:
     ) -> None:
         self.teammate, self.conf, self.ego = teammate, conf, ego
         self.twist = twist  # the teammate's last measured twist, when known
+        self._memo: tuple | None = None  # Track._carried's last result, with its inputs
         self.last_packet_step = step
         self.left = False
         self.ended = False  # Tracker.end: the track's keeper no longer believes it
@@ -187,6 +196,21 @@ class Track:
         carried_covariance = symmetric(transport(covariance, motion) + noise)
         return carried, carried_covariance, motion, noise, own if measured else None
 
+    def _carried(self, start: int, end: int, end_reading: Odometry | None) -> tuple:
+        """The variable X(start) carried to `end` (`_carry`). The ego predicts a packet's
+        step before it receives the packet, and both carry the same variable to the same
+        step: the second time reuses the first, unless the graph, the teammate's twist or a
+        reading changed in between."""
+        key = (start, end, self.graph.updates)
+        inputs = (self.graph, end_reading, self.readings.get(start), self.twist)
+        if self._memo is not None and self._memo[0] == key:
+            if all(now is then for now, then in zip(inputs, self._memo[1])):
+                return self._memo[2]
+        pose, covariance = self.graph.estimate(start), self.graph.covariance(start)
+        carried = self._carry(start, pose, covariance, end, end_reading)
+        self._memo = (key, inputs, carried)
+        return carried
+
     def _with_ego_noise(
         self, noise: np.ndarray, start: int, end: int, relative: gtsam.Pose2
     ) -> np.ndarray:
@@ -206,8 +230,7 @@ class Track:
         start = self.graph.previous(step)
         if start is None or not self.ego.has(step) or not self.ego.has(start):
             return None
-        pose, covariance = self.graph.estimate(start), self.graph.covariance(start)
-        carried, carried_covariance, *_ = self._carry(start, pose, covariance, step, odometry)
+        carried, carried_covariance, *_ = self._carried(start, step, odometry)
         return carried, carried_covariance
 
     def relative(
@@ -239,10 +262,7 @@ class Track:
         start = self.graph.previous(step)
         if start is None or step <= newest - self.conf.window_steps:
             return PacketOutcome.TOO_LATE
-        pose, covariance = self.graph.estimate(start), self.graph.covariance(start)
-        carried, carried_covariance, motion, noise, own = self._carry(
-            start, pose, covariance, step, odometry
-        )
+        carried, carried_covariance, motion, noise, own = self._carried(start, step, odometry)
         outcome, factor = PacketOutcome.NO_FIX, None
         if fix is not None:
             outcome, factor = self._judge(step, (carried, carried_covariance), fix, odometry)
@@ -323,8 +343,8 @@ class Track:
         packet (the silence rule covers packets that stop coming)."""
         newest = step if self.graph.has(step) else self.graph.previous(step)
         covariance = self.graph.covariance(newest)  # tangent: same eigenvalues in x, y
-        position = float(np.sqrt(max(np.linalg.eigvalsh(covariance[:2, :2]))))
-        return position, float(np.degrees(np.sqrt(covariance[2, 2])))
+        position = math.sqrt(largest_eigenvalue_2x2(covariance[:2, :2]))
+        return position, math.degrees(math.sqrt(covariance[2, 2]))
 
     def _too_uncertain(self, position_sigma: float, yaw_sigma_deg: float) -> bool:
         c = self.conf
