@@ -18,6 +18,9 @@ white distance and rate noise, the midpoint rule's error), and the matcher's fix
   the 3-sigma ellipse through the whole gap (and the same error while fixes come in), for
   three horizons over which the link noise spreads the odometers' constant errors
   (`bias_horizon_s`; 0.1 s: not spread).
+- **Long coast.** The same drives, 9 s of fixes and then 20 s without: the position error
+  at the end and its normalized error, with the drift (nope.tracking.drift: the
+  odometers' constants, estimated from the track's fixes) and without.
 """
 
 from __future__ import annotations
@@ -116,17 +119,24 @@ def speed_summary(cost: np.ndarray) -> dict:
     }
 
 
-def coast(seeds: int, bias_horizon_s: float, gap=range(30, 60), steps: int = 80) -> dict:
+def coast(
+    seeds: int,
+    bias_horizon_s: float,
+    gap=range(30, 60),
+    steps: int = 80,
+    estimate_drift: bool = True,
+) -> dict:
     """The normalized position error at the end of a 3 s gap without fixes, the share of
     drives whose truth stays inside the 3-sigma ellipse through the gap, and the mean
     normalized error while fixes come in (after the first second)."""
-    end_errors, inside, fixed = [], [], []
+    end_errors, inside, fixed, end_metres = [], [], [], []
+    conf = TrackerConfig(bias_horizon_s=bias_horizon_s, estimate_drift=estimate_drift)
     for seed in range(seeds):
         rng = np.random.default_rng(1000 + seed)
         ego = drive(rng, steps, np.zeros(3))
         mate = drive(rng, steps, np.array([rng.uniform(10, 40), rng.uniform(-8, 8), 0.0]))
         ego_odometry, mate_odometry = odometer(rng, ego), odometer(rng, mate)
-        tracker = Tracker(TrackerConfig(bias_horizon_s=bias_horizon_s))
+        tracker = Tracker(conf)
         sigmas = []
         for step in range(steps):
             tracker.ego_odometry(ego_odometry[step])
@@ -137,16 +147,30 @@ def coast(seeds: int, bias_horizon_s: float, gap=range(30, 60), steps: int = 80)
             nees = float(error @ np.linalg.solve(estimate.covariance[:2, :2], error))
             if step in gap:
                 sigmas.append(nees)
+                metres = float(np.hypot(*error))
             elif step >= 10:
                 fixed.append(nees)
         end_errors.append(sigmas[-1])
+        end_metres.append(metres)
         inside.append(max(sigmas) < 9.0)
     return {
         "bias_horizon_s": bias_horizon_s,
+        "estimate_drift": estimate_drift,
+        "gap_s": len(gap) * STEP_S,
         "gap_end_nees_2d": round(float(np.mean(end_errors)), 3),
+        "gap_end_error_m": {
+            "mean": round(float(np.mean(end_metres)), 3),
+            "median": round(float(np.median(end_metres)), 3),
+            "p90": round(float(np.percentile(end_metres, 90)), 3),
+        },
         "share_inside_3_sigma": round(float(np.mean(inside)), 3),
         "with_fixes_nees_2d": round(float(np.mean(fixed)), 3),
     }
+
+
+def long_coast(seeds: int, estimate_drift: bool) -> dict:
+    """9 s of fixes, then 20 s of odometry alone."""
+    return coast(seeds, TrackerConfig().bias_horizon_s, range(90, 290), 290, estimate_drift)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -165,6 +189,8 @@ def main(argv: list[str] | None = None) -> dict:
             "per_teammate_per_frame": speed_summary(speed(args.steps, args.teammates, args.window)),
         },
         "coast": [coast(args.seeds, h) for h in (0.1, 1.0, 3.0)] if args.seeds else [],
+        "coast_without_drift": [coast(args.seeds, 3.0, estimate_drift=False)] if args.seeds else [],
+        "long_coast": [long_coast(args.seeds, on) for on in (True, False)] if args.seeds else [],
         "python": platform.python_version(),
         "machine": platform.machine(),
     }

@@ -86,6 +86,17 @@ class TrackerConfig:
     # on the links (nope.tracking.motion): a 3 s coast gets their full effect.
     odometry_noise: OdometryNoise = OdometryNoise()
     bias_horizon_s: float = 3.0
+    # Their effect as a coasting track's drift (nope.tracking.drift), from the accepted
+    # fixes of the last drift_window_s: at least drift_min_fixes over drift_min_span_s.
+    estimate_drift: bool = True
+    drift_window_s: float = 20.0
+    drift_min_fixes: int = 10
+    drift_min_span_s: float = 2.0
+    drift_after_s: float = 1.0  # a coast this long gets its drift (not one of latency)
+    # The drift's prior comes from odometry_noise (nope.tracking.drift.drift_prior), never
+    # below this in m/s: a vehicle standing still has no scale error to show.
+    drift_prior_floor_m_s: float = 0.01
+    drift_outlier_sigmas: float = 4.0  # a fix this far off the fit (chi^2 16, 3 dof, 99.9 %)
 
     # Motion no odometry gives (a packet without odometry, a change of the odometry's
     # reference, and the time after the newest packet): the last speed and turn held.
@@ -101,7 +112,8 @@ class TrackerConfig:
             )
         for field in fields(self):
             value = getattr(self, field.name)
-            if isinstance(value, (int, float)) and not value > 0:
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if number and not value > 0:
                 raise ValueError(f"{field.name} must be > 0, got {value}")
         if self.confirm_fixes < 1 or self.confirm_inliers < 1 or self.relinearize_skip < 1:
             raise ValueError("confirm_fixes, confirm_inliers and relinearize_skip must be >= 1")

@@ -22,7 +22,9 @@ Rules (the thresholds are TrackerConfig's):
   agree with one another, therefore never end a confident track.
 - **Coast.** A confirmed track without an accepted fix for `coast_after_s` is *coasting*:
   the packets' odometry still carries it, its covariance grows, and a consistent fix makes
-  it confirmed again.
+  it confirmed again. Once a coast has lasted `drift_after_s`, the odometers' constant
+  errors, as the track's own confirmed fixes show them (nope.tracking.drift), correct the
+  teammate's measured motions until a fix is accepted again.
 - **End.** At a frame, a track ends (*dropped*) when its teammate left (`Tracker.leave`)
   or its keeper ended it (`Tracker.end`),
   when no packet came for `max_packet_gap_s` (silent), when its position sigma exceeds
@@ -46,6 +48,7 @@ import numpy as np
 
 from nope.odometry import Odometry
 from nope.tracking.config import TrackerConfig
+from nope.tracking.drift import Drift, FixRecord, estimate_drift
 from nope.tracking.ego import EgoDeadReckoning
 from nope.tracking.fixes import Fix
 from nope.tracking.graph import TeammateGraph
@@ -155,6 +158,10 @@ class Track:
         self.contradicted = False  # a confident track that rejected fixes in a row
         self.last_fix_step = step
         self.frame_fix: bool | None = True
+        self.fix_history: list[FixRecord] = []  # accepted matcher fixes, for the drift
+        self.drift: Drift | None = None  # set while the track coasts (nope.tracking.drift)
+        self.drift_estimated = False  # in this coast
+        self._remember_fix(step, odometry, fix)
 
     def _fix_factor(self, step: int, fix: Fix) -> tuple[gtsam.Pose2, np.ndarray]:
         """The fix as a prior on X(step): D(step) z (D: the ego's dead reckoning), and z's
@@ -175,7 +182,11 @@ class Track:
             and end_reading is not None
             and start_reading.reference_step == end_reading.reference_step
         ):
-            return (*measured_motion(start_reading, end_reading, self.conf), True)
+            motion, covariance = measured_motion(start_reading, end_reading, self.conf)
+            if self.drift is not None:
+                seconds = (end - start) * self.conf.step_seconds
+                motion = motion.compose(self.drift.motion(seconds))
+            return motion, covariance, True
         seconds = (end - start) * self.conf.step_seconds
         return (*guessed_motion(self.twist, seconds, self.conf), False)
 
@@ -200,9 +211,9 @@ class Track:
         """The variable X(start) carried to `end` (`_carry`). The ego predicts a packet's
         step before it receives the packet, and both carry the same variable to the same
         step: the second time reuses the first, unless the graph, the teammate's twist or a
-        reading changed in between."""
+        reading or the drift changed in between."""
         key = (start, end, self.graph.updates)
-        inputs = (self.graph, end_reading, self.readings.get(start), self.twist)
+        inputs = (self.graph, end_reading, self.readings.get(start), self.twist, self.drift)
         if self._memo is not None and self._memo[0] == key:
             if all(now is then for now, then in zip(inputs, self._memo[1])):
                 return self._memo[2]
@@ -314,6 +325,7 @@ class Track:
                 self.state = TrackState.CONFIRMED
             elif self.state is TrackState.COASTING:
                 self.state = TrackState.CONFIRMED
+            self._remember_fix(step, odometry, fix)
             return PacketOutcome.ACCEPTED, (mean, covariance)
         self.rejected_fixes += 1
         if step - self.last_rejection_step > self.conf.steps(self.conf.rejection_window_s):
@@ -334,6 +346,34 @@ class Track:
         if self.frame_fix is None:
             self.frame_fix = False
         return PacketOutcome.REJECTED, None
+
+    # Drift
+
+    def _remember_fix(self, step: int, odometry: Odometry | None, fix: Fix) -> None:
+        """An accepted matcher fix of a confirmed track joins the drift's history (with
+        odometry only): a tentative track's fixes may still be look-alikes."""
+        if not self.conf.estimate_drift or odometry is None or fix.guided:
+            return
+        if self.state is not TrackState.CONFIRMED:
+            return
+        mean, covariance = self._fix_factor(step, fix)
+        distance = float(np.hypot(fix.pose[0], fix.pose[1]))
+        self.fix_history.append(FixRecord(step, mean, covariance, odometry, distance))
+        oldest = max(s.step for s in self.fix_history) - self.conf.steps(self.conf.drift_window_s)
+        self.fix_history = [f for f in self.fix_history if f.step >= oldest]
+
+    def _estimate_drift(self) -> Drift | None:
+        c = self.conf
+        history = sorted(self.fix_history, key=lambda f: f.step)
+        return estimate_drift(
+            history,
+            c.odometry_noise,
+            c.drift_min_fixes,
+            c.steps(c.drift_min_span_s),
+            c.drift_outlier_sigmas,
+            c.step_seconds,
+            c.drift_prior_floor_m_s,
+        )
 
     # Frames
 
@@ -378,6 +418,13 @@ class Track:
         elif self.state is not TrackState.TENTATIVE:
             coasting = step - self.last_fix_step > c.steps(c.coast_after_s)
             self.state = TrackState.COASTING if coasting else TrackState.CONFIRMED
+        if self.state is not TrackState.COASTING:
+            self.drift, self.drift_estimated = None, False
+        elif c.estimate_drift and not self.drift_estimated:
+            # once per coast, when it has lasted: a packet's latency also makes a track
+            # coast for a few frames, and links must not depend on the order packets came in
+            if step - self.last_fix_step > c.steps(c.drift_after_s):
+                self.drift, self.drift_estimated = self._estimate_drift(), True
         estimate = TrackEstimate(
             teammate=self.teammate,
             step=step,
