@@ -39,6 +39,7 @@ Rules (the thresholds are TrackerConfig's):
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Hashable
 from dataclasses import dataclass
 from enum import Enum
@@ -158,7 +159,7 @@ class Track:
         self.contradicted = False  # a confident track that rejected fixes in a row
         self.last_fix_step = step
         self.frame_fix: bool | None = True
-        self.fix_history: list[FixRecord] = []  # accepted matcher fixes, for the drift
+        self.fix_history: deque[FixRecord] = deque()  # accepted matcher fixes, for the drift
         self.drift: Drift | None = None  # set while the track coasts (nope.tracking.drift)
         self.drift_estimated = False  # in this coast
         self._remember_fix(step, odometry, fix)
@@ -359,8 +360,9 @@ class Track:
         mean, covariance = self._fix_factor(step, fix)
         distance = float(np.hypot(fix.pose[0], fix.pose[1]))
         self.fix_history.append(FixRecord(step, mean, covariance, odometry, distance))
-        oldest = max(s.step for s in self.fix_history) - self.conf.steps(self.conf.drift_window_s)
-        self.fix_history = [f for f in self.fix_history if f.step >= oldest]
+        oldest = step - self.conf.steps(self.conf.drift_window_s)
+        while self.fix_history[0].step < oldest:  # fixes come about in order: the oldest first
+            self.fix_history.popleft()
 
     def _estimate_drift(self) -> Drift | None:
         c = self.conf
