@@ -55,3 +55,39 @@ def test_increment_covariance_follows_the_noise_model():
     assert np.all(np.linalg.eigvalsh(still) > 0)
     with pytest.raises(ValueError, match="reference steps"):
         a.increment(Odometry(5, 20, b.pose, zero))
+
+
+def test_row_by_row_poses_agree_with_gtsam():
+    import gtsam
+
+    from nope.tracking.se2 import (
+        adjoint_of_inverse_rows,
+        between_rows,
+        compose_rows,
+        from_pose2,
+        logmap_rows,
+    )
+
+    rng = np.random.default_rng(5)
+    poses = np.c_[rng.normal(0, 30, (40, 2)), rng.uniform(-3.1, 3.1, 40)]
+    others = np.c_[rng.normal(0, 30, (40, 2)), rng.uniform(-3.1, 3.1, 40)]
+    poses[0, 2], poses[1, 2] = 0.0, 1e-12  # no turn: the logarithm's limit
+    origin = np.array([3.0, -2.0, 0.7])
+
+    def pose2(row):
+        return gtsam.Pose2(*row)
+
+    for k, (p, q) in enumerate(zip(poses, others)):
+        np.testing.assert_allclose(
+            between_rows(origin, poses)[k], from_pose2(pose2(origin).between(pose2(p))), atol=1e-9
+        )
+        np.testing.assert_allclose(
+            between_rows(others, poses)[k], from_pose2(pose2(q).between(pose2(p))), atol=1e-9
+        )
+        np.testing.assert_allclose(
+            compose_rows(poses, others)[k], from_pose2(pose2(p).compose(pose2(q))), atol=1e-9
+        )
+        np.testing.assert_allclose(logmap_rows(poses)[k], gtsam.Pose2.Logmap(pose2(p)), atol=1e-9)
+        np.testing.assert_allclose(
+            adjoint_of_inverse_rows(poses)[k], pose2(p).inverse().AdjointMap(), atol=1e-12
+        )

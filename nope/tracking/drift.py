@@ -40,6 +40,13 @@ import gtsam
 import numpy as np
 
 from nope.odometry import Odometry, OdometryNoise, between
+from nope.tracking.se2 import (
+    adjoint_of_inverse_rows,
+    between_rows,
+    compose_rows,
+    from_pose2,
+    logmap_rows,
+)
 
 
 @dataclass(frozen=True)
@@ -137,14 +144,14 @@ def estimate_drift(
     speed = float(np.hypot(*between(first.reading.pose, last.reading.pose)[:2])) / span_s
     distance = float(np.median([f.distance for f in usable]))
     prior_sigma = drift_prior(noise, speed, distance, prior_floor)
-    seconds, adjoints, residuals, information = [], [], [], []
-    for fix in usable:
-        motion = gtsam.Pose2(*between(first.reading.pose, fix.reading.pose))
-        residuals.append(gtsam.Pose2.Logmap(first.mean.compose(motion).between(fix.mean)))
-        adjoints.append(motion.inverse().AdjointMap())
-        information.append(np.linalg.inv(fix.covariance))
-        seconds.append((fix.step - first.step) * step_seconds)
-    arrays = [np.array(x) for x in (seconds, adjoints, residuals, information)]
+    # every fix at once: M_k, r_k = Log((F_0 M_k)^-1 F_k), Ad(M_k^-1), its information
+    motions = between_rows(first.reading.pose, np.array([f.reading.pose for f in usable]))
+    means = np.array([from_pose2(f.mean) for f in usable])
+    predicted = compose_rows(np.broadcast_to(means[0], means.shape), motions)  # F_0 M_k
+    residuals = logmap_rows(between_rows(predicted, means))
+    information = np.linalg.inv(np.array([f.covariance for f in usable]))
+    seconds = np.array([f.step - first.step for f in usable]) * step_seconds
+    arrays = [seconds, adjoint_of_inverse_rows(motions), residuals, information]
     inliers = np.ones(len(usable), bool)
     for _ in range(OUTLIER_ROUNDS):
         twist, covariance, solution = fit_drift(*(x[inliers] for x in arrays), prior_sigma)

@@ -151,7 +151,8 @@ class Track:
     def _start(self, step: int, odometry: Odometry | None, fix: Fix) -> None:
         self.graph = TeammateGraph(self.conf)
         self.readings: dict[int, Odometry | None] = {step: odometry}
-        self.graph.start(step, *self._fix_factor(step, fix))
+        factor = self._fix_factor(step, fix)
+        self.graph.start(step, *factor)
         confirmed = fix.num_inliers >= self.conf.confirm_inliers
         self.state = TrackState.CONFIRMED if confirmed else TrackState.TENTATIVE
         self.accepted_fixes, self.rejected_fixes, self.rejections_in_row = 1, 0, 0
@@ -162,7 +163,7 @@ class Track:
         self.fix_history: deque[FixRecord] = deque()  # accepted matcher fixes, for the drift
         self.drift: Drift | None = None  # set while the track coasts (nope.tracking.drift)
         self.drift_estimated = False  # in this coast
-        self._remember_fix(step, odometry, fix)
+        self._remember_fix(step, odometry, fix, factor)
 
     def _fix_factor(self, step: int, fix: Fix) -> tuple[gtsam.Pose2, np.ndarray]:
         """The fix as a prior on X(step): D(step) z (D: the ego's dead reckoning), and z's
@@ -326,7 +327,7 @@ class Track:
                 self.state = TrackState.CONFIRMED
             elif self.state is TrackState.COASTING:
                 self.state = TrackState.CONFIRMED
-            self._remember_fix(step, odometry, fix)
+            self._remember_fix(step, odometry, fix, (mean, covariance))
             return PacketOutcome.ACCEPTED, (mean, covariance)
         self.rejected_fixes += 1
         if step - self.last_rejection_step > self.conf.steps(self.conf.rejection_window_s):
@@ -350,14 +351,20 @@ class Track:
 
     # Drift
 
-    def _remember_fix(self, step: int, odometry: Odometry | None, fix: Fix) -> None:
+    def _remember_fix(
+        self,
+        step: int,
+        odometry: Odometry | None,
+        fix: Fix,
+        factor: tuple[gtsam.Pose2, np.ndarray],
+    ) -> None:
         """An accepted matcher fix of a confirmed track joins the drift's history (with
         odometry only): a tentative track's fixes may still be look-alikes."""
         if not self.conf.estimate_drift or odometry is None or fix.guided:
             return
         if self.state is not TrackState.CONFIRMED:
             return
-        mean, covariance = self._fix_factor(step, fix)
+        mean, covariance = factor  # the fix's factor, as the graph has it
         distance = float(np.hypot(fix.pose[0], fix.pose[1]))
         self.fix_history.append(FixRecord(step, mean, covariance, odometry, distance))
         oldest = step - self.conf.steps(self.conf.drift_window_s)
