@@ -30,12 +30,16 @@ def test_a_dataset_of_pairs_is_refused(small_dataset, tmp_path):
 
 def test_decision_settings_are_taken_and_recorded(tracks_dataset, tmp_path):
     out = tmp_path / "m.json"
-    settings = '{"guided_fixes": false, "pooled_fixes": true, "pooled": {"min_objects": 6}}'
+    settings = (
+        '{"guided_fixes": false, "pooled_fixes": true, "pooled": {"min_objects": 6},'
+        ' "tracker": {"estimate_drift": false}}'
+    )
     result = v2x("evaluate", "--data", tracks_dataset, "--sequences", "--max-tracks", "1",
                  "--decisions", settings, "--json", out)  # fmt: skip
     assert result.returncode == 0, result.stderr
     decisions = json.loads(out.read_text())["decisions"]
     assert not decisions["guided_fixes"] and decisions["pooled"] == {"min_objects": 6}
+    assert decisions["tracker"] == {"estimate_drift": False}
 
 
 @pytest.mark.parametrize(
@@ -45,6 +49,9 @@ def test_decision_settings_are_taken_and_recorded(tracks_dataset, tmp_path):
         (["--sequences", "--decisions", "[1]"], "must be a JSON object"),
         (["--sequences", "--decisions", '{"guided": 1}'], "unknown setting 'guided'"),
         (["--sequences", "--decisions", '{"pooled": {"k": 1}}'], "matching setting 'k'"),
+        (["--sequences", "--decisions", '{"tracker": {"k": 1}}'], "unknown tracker setting 'k'"),
+        (["--sequences", "--decisions", '{"tracker": [1]}'], "tracker must be an object"),
+        (["--sequences", "--decisions", '{"tracker": {"window_s": 0}}'], "window_s must be > 0"),
         (["--decisions", "{}"], "--decisions needs --sequences"),
     ],
 )

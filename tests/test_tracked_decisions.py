@@ -102,3 +102,25 @@ def test_a_tentative_track_outlives_an_uncertain_first_fix():
     assert kept == [TrackState.TENTATIVE] * 4 + [TrackState.CONFIRMED] * 4
     strict = states(TrackerConfig(tentative_max_position_sigma_m=3.0))
     assert strict[0] is TrackState.DROPPED
+
+
+def test_tracker_settings_come_with_the_decisions_and_are_checked():
+    import pytest
+
+    from nope.tracking.decisions import TrackedDecisions
+
+    given = TrackedDecisions(tracker={"estimate_drift": False, "window_s": 4})
+    ego = TrackedEgo(TrackerConfig(gate_chi2=9.0), given)
+    conf = ego.tracker.conf
+    assert not conf.estimate_drift and conf.window_s == 4 and conf.gate_chi2 == 9.0
+    assert TrackedEgo().tracker.conf == TrackerConfig()
+    for wrong, message in [
+        ({"nope": 1}, "unknown tracker setting 'nope'"),
+        ({"odometry_noise": {}}, "unknown tracker setting"),  # not a number, flag or name
+        ({"estimate_drift": 1}, "must be a bool"),
+        ({"window_s": True}, "must be a float"),
+        ({"window_s": -1.0}, "window_s must be > 0"),
+        ({"robust_loss": "l2"}, "robust_loss must be one of"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            TrackedDecisions(tracker=wrong)

@@ -188,7 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--decisions",
         metavar="JSON",
         help="with --sequences: a JSON object of nope.tracking.TrackedDecisions settings, "
-        """e.g. '{"guided_fixes": false}' (default: its defaults)""",
+        """e.g. '{"guided_fixes": false}', its "tracker" key TrackerConfig's, e.g. """
+        """'{"tracker": {"estimate_drift": false}}' (default: their defaults)""",
     )
     p.add_argument("--json", required=True, help="metrics file to write (with the tau sweep)")
     p.set_defaults(run=cmd_evaluate)
@@ -273,7 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--decisions",
         metavar="JSON",
         help="a JSON object of the egos' nope.tracking.TrackedDecisions settings, "
-        """e.g. '{"guided_fixes": false}' (default: its defaults; docs/tracking.md)""",
+        """e.g. '{"guided_fixes": false}', its "tracker" key TrackerConfig's, e.g. """
+        """'{"tracker": {"estimate_drift": false}}' (default: their defaults; """
+        "docs/tracking.md)",
     )
     p.add_argument(
         "--connect",

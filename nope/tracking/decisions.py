@@ -25,7 +25,7 @@ the emulator's ego alike.
 from __future__ import annotations
 
 from collections.abc import Hashable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -81,11 +81,35 @@ class TrackedDecisions:
     # without a matcher's fix gets a fix from the candidates of its last frames together.
     pooled_fixes: bool = False
     pooled: dict | None = None  # nope.tracking.pooled.default_conf overrides
+    # TrackerConfig overrides for the tracks these decisions keep, for instance
+    # {"estimate_drift": false}: any of its settings that is a number, a flag or a name.
+    tracker: dict | None = None
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.pooled or {}) - set(pooled_conf))
         if unknown:
             raise ValueError(f"unknown multi-frame matching setting {unknown[0]!r}")
+        if self.tracker is not None and not isinstance(self.tracker, dict):
+            raise ValueError("tracker must be an object of TrackerConfig settings")
+        settable = tracker_settings()
+        for name, value in (self.tracker or {}).items():
+            if name not in settable:
+                raise ValueError(f"unknown tracker setting {name!r}")
+            kind = settable[name]
+            accepted = (int, float) if kind is float else kind
+            if isinstance(value, bool) is not (kind is bool) or not isinstance(value, accepted):
+                raise ValueError(f"tracker setting {name!r} must be a {kind.__name__}")
+        self.tracker_config()  # TrackerConfig's own checks of the values
+
+    def tracker_config(self, base: TrackerConfig | None = None) -> TrackerConfig:
+        """`base` (by default TrackerConfig()) with these decisions' tracker overrides."""
+        return replace(base or TrackerConfig(), **(self.tracker or {}))
+
+
+def tracker_settings() -> dict[str, type]:
+    """The TrackerConfig settings a `tracker` override may set, and their types."""
+    plain = (bool, int, float, str)
+    return {f.name: type(f.default) for f in fields(TrackerConfig) if type(f.default) in plain}
 
 
 @dataclass(frozen=True)
@@ -164,8 +188,8 @@ class TrackedEgo:
         decisions: TrackedDecisions | None = None,
         noise_conf: dict | None = None,
     ) -> None:
-        self.tracker = Tracker(conf)
         self.decisions = decisions or TrackedDecisions()
+        self.tracker = Tracker(self.decisions.tracker_config(conf))
         self.noise_conf = {**geometry.default_conf, **(noise_conf or {})}
         self.pooled = PooledMatcher(self.decisions.pooled)
 
