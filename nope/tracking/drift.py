@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from nope.odometry import Odometry, OdometryNoise, between
+from nope.odometry import Odometry, OdometryNoise
 from nope.tracking.se2 import (
     adjoint_of_inverse_rows,
     between_rows,
@@ -140,12 +140,12 @@ def estimate_drift(
     if len(usable) < min_fixes or usable[-1].step - usable[0].step < min_span_steps:
         return None
     first, last = usable[0], usable[-1]
-    span_s = (last.step - first.step) * step_seconds
-    speed = float(np.hypot(*between(first.reading.pose, last.reading.pose)[:2])) / span_s
-    distance = float(np.median([f.distance for f in usable]))
-    prior_sigma = drift_prior(noise, speed, distance, prior_floor)
     # every fix at once: M_k, r_k = Log((F_0 M_k)^-1 F_k), Ad(M_k^-1), its information
     motions = between_rows(first.reading.pose, np.array([f.reading.pose for f in usable]))
+    span_s = (last.step - first.step) * step_seconds
+    speed = float(np.hypot(*motions[-1, :2])) / span_s
+    distance = float(np.median([f.distance for f in usable]))
+    prior_sigma = drift_prior(noise, speed, distance, prior_floor)
     means = np.array([from_pose2(f.mean) for f in usable])
     predicted = compose_rows(np.broadcast_to(means[0], means.shape), motions)  # F_0 M_k
     residuals = logmap_rows(between_rows(predicted, means))
